@@ -1,0 +1,302 @@
+"""``bishtorch train [overrides]``: PointNet / PointNet-TL over repeated k-fold cross-validation (Table III).
+
+Composes ``configs/train.yaml`` with Hydra overrides, converts it into :class:`TrainRunCfg` and calls
+:func:`run`, which tests call directly. Multi-GPU / multi-node: ``torchrun --nproc_per_node=N -m bishtorch
+train ...`` (NCCL on CUDA, gloo on CPU; rank 0 writes every file).
+
+Output folder::
+
+    results.json                 resolved config, versions, device, seeds, per-fold and summary metrics
+    pretrain/<task>/             pre-training checkpoints (transfer learning)
+    rep<r>/fold<k>/<task>/       last.pt, best.pt, log.csv, curves.png
+    rep<r>/fold<k>/metrics.json  the fold's test metrics (a fold with this file is not run again)
+    rep<r>/fold<k>/predictions.npz
+"""
+
+import dataclasses
+import functools
+import json
+import logging
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from baselines.pointnet.config import TrainRunCfg
+from baselines.pointnet.data import ObjectCloudSource
+from baselines.pointnet.trainer import Predictions, Trainer, _atomic_write_bytes, _seed_of, fold_metrics
+from baselines.pointnet.transfer import build_source, load_trunk, pretrain
+from bishtorch.config.convert import to_dict
+from bishtorch.data.dataset import ObjectDataset
+
+log = logging.getLogger(__name__)
+
+__all__ = ["main", "run"]
+
+_SUMMARY_KEYS = (
+    "cat_acc",
+    "seg_acc",
+    "seg_acc_per_object",
+    "seg_acc_all_objects",
+    "instance_miou",
+    "class_miou",
+)
+
+
+def _write_json(path: Path, obj) -> None:
+    _atomic_write_bytes(path, json.dumps(obj, indent=1, default=float).encode())
+
+
+def _save_predictions(path: Path, cls: Predictions | None, seg: Predictions | None) -> None:
+    arrays = {}
+    for tag, p in (("cls", cls), ("seg", seg)):
+        if p is None:
+            continue
+        arrays[f"{tag}_index"], arrays[f"{tag}_cat_true"], arrays[f"{tag}_cat_pred"] = (
+            p.index,
+            p.cat_true,
+            p.cat_pred,
+        )
+        if p.labels_true:
+            arrays[f"{tag}_lengths"] = np.array([len(x) for x in p.labels_true], np.int64)
+            arrays[f"{tag}_labels_true"] = np.concatenate(p.labels_true).astype(np.int64)
+            arrays[f"{tag}_labels_pred"] = np.concatenate(p.labels_pred).astype(np.int64)
+    import io
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    _atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_predictions(path: Path) -> tuple[Predictions | None, Predictions | None]:
+    out = []
+    with np.load(path) as z:
+        for tag in ("cls", "seg"):
+            if f"{tag}_index" not in z:
+                out.append(None)
+                continue
+            lt, lp = [], []
+            if f"{tag}_lengths" in z:
+                cuts = np.cumsum(z[f"{tag}_lengths"])[:-1]
+                lt, lp = np.split(z[f"{tag}_labels_true"], cuts), np.split(z[f"{tag}_labels_pred"], cuts)
+            out.append(Predictions(z[f"{tag}_index"], z[f"{tag}_cat_true"], z[f"{tag}_cat_pred"], lt, lp))
+    return out[0], out[1]
+
+
+def _concat(preds: list[Predictions | None]) -> Predictions | None:
+    preds = [p for p in preds if p is not None]
+    if not preds:
+        return None
+    return Predictions(
+        np.concatenate([p.index for p in preds]),
+        np.concatenate([p.cat_true for p in preds]),
+        np.concatenate([p.cat_pred for p in preds]),
+        sum((list(p.labels_true) for p in preds), []),
+        sum((list(p.labels_pred) for p in preds), []),
+    )
+
+
+def _versions() -> dict:
+    import bishtorch
+
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "bishtorch": getattr(bishtorch, "__version__", "0.1.0"),
+        "cuda": torch.version.cuda,
+        "platform": platform.platform(),
+    }
+
+
+def _fold_key(cfg: TrainRunCfg, fold, tasks, pre_names: dict) -> str:
+    """What a finished fold's metrics depend on (a changed setting re-runs the fold)."""
+    skip = {
+        "progress",
+        "device",
+        "num_workers",
+        "plot",
+        "plot_every",
+        "checkpoint_dir",
+        "eval_batch_size",
+        "amp",
+    }
+    tr = {k: v for k, v in dataclasses.asdict(cfg.trainer).items() if k not in skip}
+    blob = json.dumps(
+        {
+            "trainer": tr,
+            "model": dataclasses.asdict(cfg.model),
+            "tasks": tasks,
+            "transfer": dataclasses.asdict(cfg.transfer),
+            "pre": pre_names,
+            "test": np.asarray(fold.test).tolist(),
+            "train": np.asarray(fold.train).tolist(),
+        },
+        sort_keys=True,
+    )
+    import hashlib
+
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _summary(per_rep: list[dict]) -> dict:
+    out = {}
+    for k in _SUMMARY_KEYS:
+        vals = [r[k] for r in per_rep if k in r and r[k] == r[k]]
+        if vals:
+            out[k] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": len(vals)}
+    return out
+
+
+def run(cfg: TrainRunCfg) -> dict:
+    """Run every repetition and fold (skipping finished folds); returns the results written to
+    ``results.json``."""
+    distributed = dist.is_available() and dist.is_initialized()
+    rank = dist.get_rank() if distributed else 0
+    out = Path(cfg.out_dir)
+    tasks = ["cls", "seg"] if cfg.trainer.task == "both" else [cfg.trainer.task]
+    dataset = ObjectDataset.from_cfg(cfg.data, progress=cfg.trainer.progress and rank == 0)
+    source = ObjectCloudSource(dataset, name=f"{cfg.data.source}:{','.join(dataset.categories)}")
+    space = source.space
+
+    inits, pre_names = {}, {}
+    if cfg.transfer.source != "none":
+        pre_src = build_source(cfg.transfer, cfg.data, list(dataset.categories))
+        for t in tasks:
+            state = pretrain(pre_src, cfg.transfer, cfg.trainer, cfg.model, t, out / "pretrain" / t)
+            inits[t] = functools.partial(load_trunk, state=state, reinit=cfg.transfer.reinit)
+            pre_names[t] = pre_src.name
+
+    results = {
+        "config": to_dict(cfg),
+        "versions": _versions(),
+        "world_size": dist.get_world_size() if distributed else 1,
+        "dataset": source.name,
+        "n_objects": len(dataset),
+        "categories": list(space.categories),
+        "part_names": [list(p) for p in space.part_names],
+        "method": "PointNet-TL" if inits else "PointNet",
+        "pretrain_source": pre_names or None,
+        "folds": [],
+        "repetitions": [],
+    }
+    device = None
+    for r in range(cfg.repetitions):
+        fold_seed = cfg.seed + r
+        rep_cls, rep_seg = [], []
+        for k, fold in enumerate(dataset.folds(cfg.folds, fold_seed)):
+            fdir = out / f"rep{r:02d}" / f"fold{k}"
+            key = _fold_key(cfg, fold, tasks, pre_names)
+            mfile = fdir / "metrics.json"
+            done = json.loads(mfile.read_text()) if mfile.is_file() else None
+            if done is not None and done.get("key") == key and (fdir / "predictions.npz").is_file():
+                cls_p, seg_p = _load_predictions(fdir / "predictions.npz")
+                entry = done
+                log.info("rep %d fold %d: already done", r, k)
+            else:
+                preds, fits = {}, {}
+                trainer_seed = _seed_of(cfg.trainer.seed, cfg.seed, r, k)
+                for t in tasks:
+                    tcfg = dataclasses.replace(
+                        cfg.trainer, task=t, seed=trainer_seed, checkpoint_dir=str(fdir / t)
+                    )
+                    trainer = Trainer(
+                        source,
+                        fold,
+                        tcfg,
+                        cfg.model,
+                        task=t,
+                        init=inits.get(t),
+                        init_tag=pre_names.get(t, ""),
+                    )
+                    device = str(trainer.device)
+                    fit = trainer.fit()
+                    fits[t] = {
+                        "best_epoch": fit.best_epoch,
+                        "best_val_acc": fit.best_val_acc,
+                        "epochs": fit.epochs_run,
+                        "n_fit": int(len(trainer.fit_idx)),
+                        "n_val": int(len(trainer.val_idx)),
+                        "global_batch": trainer.global_batch,
+                    }
+                    preds[t] = trainer.predict(fold.test)
+                cls_p, seg_p = preds.get("cls"), preds.get("seg")
+                entry = {
+                    "key": key,
+                    "repetition": r,
+                    "fold": k,
+                    "fold_seed": fold_seed,
+                    "trainer_seed": trainer_seed,
+                    "n_train": int(len(fold.train)),
+                    "n_test": int(len(fold.test)),
+                    "train": fits,
+                    "metrics": fold_metrics(space, cls_p, seg_p),
+                    "device": device,
+                }
+                if rank == 0:
+                    _save_predictions(fdir / "predictions.npz", cls_p, seg_p)
+                    _write_json(mfile, entry)
+            device = device or entry.get("device")
+            rep_cls.append(cls_p)
+            rep_seg.append(seg_p)
+            results["folds"].append(entry)
+            if rank == 0:
+                _write_json(out / "results.json", results)
+        rep = fold_metrics(space, _concat(rep_cls), _concat(rep_seg))  # pooled over the k test folds
+        results["repetitions"].append({"repetition": r, "fold_seed": fold_seed, **rep})
+        results["summary"] = _summary(results["repetitions"])
+        if rank == 0:
+            _write_json(out / "results.json", results)
+    results["device"] = device
+    if rank == 0:
+        _write_json(out / "results.json", results)
+    if distributed:
+        dist.barrier()
+    return results
+
+
+def _init_distributed() -> bool:
+    """Start the process group when launched by torchrun (``WORLD_SIZE`` > 1)."""
+    if int(os.environ.get("WORLD_SIZE", "1")) <= 1 or dist.is_initialized():
+        return False
+    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    if backend == "nccl":
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    dist.init_process_group(backend)
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``bishtorch train [key=value ...]``; returns the exit status."""
+    from bishtorch.cli.hydra_compose import compose
+    from bishtorch.config.convert import ConfigError, build
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("-h", "--help"):
+        print(__doc__)
+        print(
+            "examples:\n  bishtorch train trainer=tiny model=tiny repetitions=1 out_dir=outputs/tiny\n"
+            "  bishtorch train data=psb transfer.source=procedural out_dir=outputs/table3_psb_tl"
+        )
+        return 0
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    try:
+        cfg = build(TrainRunCfg, compose("train", argv))
+    except ConfigError as e:
+        print(f"bishtorch train: {e}", file=sys.stderr)
+        return 2
+    started = _init_distributed()
+    rank = dist.get_rank() if dist.is_initialized() else 0
+    try:
+        res = run(cfg)
+    finally:
+        if started:
+            dist.destroy_process_group()
+    if rank == 0:
+        summ = res.get("summary", {})
+        print(json.dumps({"out_dir": cfg.out_dir, "method": res["method"], "summary": summ}, indent=1))
+    return 0

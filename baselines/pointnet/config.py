@@ -1,0 +1,36 @@
+"""Top-level settings of ``bishtorch train`` (what ``configs/train.yaml`` is converted into)."""
+
+from dataclasses import dataclass, field
+
+from baselines.pointnet.model import PointNetCfg
+from baselines.pointnet.trainer import TrainCfg
+from baselines.pointnet.transfer import TransferCfg
+from bishtorch.data.dataset import DataCfg
+
+__all__ = ["TrainRunCfg"]
+
+
+@dataclass
+class TrainRunCfg:
+    """``bishtorch train``: PointNet / PointNet-TL over repeated k-fold cross-validation (paper Table III).
+
+    Attributes:
+        data: the evaluated objects (the same folds as BiSH-PA: ``ObjectDataset.folds(folds, seed + r)``).
+        model: architecture.
+        trainer: training settings (``trainer.task``: ``cls``, ``seg`` or ``both``).
+        transfer: pre-training source (``transfer.source=none``: plain PointNet).
+        folds: k of the k-fold cross-validation (paper 4).
+        repetitions: repetitions of the cross-validation (paper 10), fold seeds ``seed .. seed + repetitions
+            - 1``.
+        seed: first fold seed; also mixed into every trainer seed.
+        out_dir: results folder (``results.json``, ``rep<r>/fold<k>/...``); finished folds are not run again.
+    """
+
+    data: DataCfg = field(default_factory=DataCfg)
+    model: PointNetCfg = field(default_factory=PointNetCfg)
+    trainer: TrainCfg = field(default_factory=TrainCfg)
+    transfer: TransferCfg = field(default_factory=TransferCfg)
+    folds: int = 4
+    repetitions: int = 10
+    seed: int = 0
+    out_dir: str = "outputs/train"

@@ -1,0 +1,5 @@
+import sys
+
+from bishtorch.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,39 @@
+"""``bishtorch bench [NAME ...] [--device cpu|cuda|auto]``: run benchmarks, write JSON, print medians.
+
+Benchmarks live in ``tests/benchmarks/bm_<NAME>.py`` (kept apart from the tests: pytest does not collect
+them); each has ``run(device) -> dict`` and writes ``experiments/benchmarks/<name>.json`` with the commit,
+versions and device.
+"""
+
+import argparse
+import importlib
+import json
+import sys
+
+from bishtorch.device import resolve_device
+from bishtorch.paths import REPO_ROOT
+
+
+def available() -> list[str]:
+    return sorted(p.stem[3:] for p in (REPO_ROOT / "tests" / "benchmarks").glob("bm_*.py"))
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="bishtorch bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(available())})")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    args = parser.parse_args(argv)
+    names = args.names or available()
+    unknown = sorted(set(names) - set(available()))
+    if unknown:
+        print(f"bishtorch bench: unknown benchmark(s) {unknown}; available: {available()}", file=sys.stderr)
+        return 2
+    device = resolve_device(args.device)
+    if str(REPO_ROOT) not in sys.path:
+        sys.path.insert(0, str(REPO_ROOT))
+    for name in names:
+        module = importlib.import_module(f"tests.benchmarks.bm_{name}")
+        print(f"== {name} on {device}")
+        result = module.run(device=str(device))
+        print(json.dumps(result, indent=1, default=str)[:4000])
+    return 0

@@ -1,0 +1,145 @@
+"""``bishtorch demo [overrides]``: the main job on the embedded default (procedural objects, no download).
+
+Generates a small part-labelled dataset, holds one object out, builds the BiSH-PA image bank from the others,
+renders the held-out object from the virtual views, categorizes and segments it, and writes under ``out_dir``:
+``silhouettes.png`` and ``labels.png`` (its views), ``segmentation.png`` (ground truth beside the transferred
+labels, per view), ``cloud.ply`` and ``cloud_predicted.ply`` (points coloured by part) and ``summary.json``.
+"""
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+from bishtorch import viz
+from bishtorch.config.convert import ConfigError, build
+from bishtorch.config.schema import DemoCfg
+from bishtorch.data.dataset import ObjectDataset
+from bishtorch.device import resolve_device
+from bishtorch.io.clouds import write_point_cloud
+from bishtorch.pipeline.render import label_images
+from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
+
+
+def run(cfg: DemoCfg) -> dict:
+    """Run the demo with typed settings; returns the summary written to ``summary.json``."""
+    device = resolve_device(cfg.device)
+    out = os.path.abspath(cfg.out_dir)
+    os.makedirs(out, exist_ok=True)
+    t0 = time.perf_counter()
+    dataset = ObjectDataset.from_cfg(cfg.data, progress=True)
+    names = dataset.names
+    holdout = cfg.holdout or names[0]
+    if holdout not in names:
+        raise ConfigError(f"holdout: no object named {holdout!r}; objects: {', '.join(names)}")
+    i = names.index(holdout)
+    cloud = dataset.cloud(i).to(device)
+    bank_clouds = [dataset.cloud(j).to(device) for j in range(len(dataset)) if j != i]
+    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
+    t_bank = time.perf_counter()
+    segmenter = BishSegmenter.build(bank_clouds, seg_cfg, progress=True)
+    t_bank = time.perf_counter() - t_bank
+    t_pred = time.perf_counter()
+    test = segmenter.render_test([cloud])
+    scores = segmenter.categorize_views(test)[0]
+    c = int(scores.argmin())
+    pred = segmenter.segment_views(cloud, test, 0, c)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    t_pred = time.perf_counter() - t_pred
+    category_ok = pred.category == cloud.category
+    accuracy = float((pred.labels == cloud.labels).float().mean()) if category_ok else None
+    accuracy_voted = float((pred.labels_voted == cloud.labels).float().mean()) if category_ok else None
+
+    index = test.index[0]                                          # [V, H, W]
+    gt = label_images(test.index, cloud.labels[None])[0]           # [V, H, W]
+    predicted = label_images(test.index, pred.labels[None])[0]
+    ncols = 8 if index.shape[0] % 8 == 0 else 6
+    sil_png = viz.write_png(os.path.join(out, "silhouettes.png"), viz.put_title(
+        viz.image_grid(viz.silhouette_image(index.cpu().numpy() >= 0), ncols), f"{holdout}: silhouettes"))
+    lab_png = viz.write_png(os.path.join(out, "labels.png"), viz.put_title(
+        viz.image_grid(viz.colorize_labels(gt.cpu().numpy()), ncols),
+        f"{holdout}: ground-truth part labels ({', '.join(cloud.label_names)})"))
+    seg_png = viz.write_png(os.path.join(out, "segmentation.png"), _segmentation_picture(
+        gt.cpu().numpy(), predicted.cpu().numpy(), holdout, pred.category, accuracy))
+    colors = viz.PALETTE[cloud.labels.cpu().numpy() % len(viz.PALETTE)]
+    ply = write_point_cloud(os.path.join(out, "cloud.ply"), cloud.points.cpu().numpy(), colors,
+                            cloud.normals.cpu().numpy())
+    pred_colors = viz.colorize_labels(pred.labels.cpu().numpy()[None])[0]
+    ply_pred = write_point_cloud(os.path.join(out, "cloud_predicted.ply"), cloud.points.cpu().numpy(),
+                                 pred_colors, cloud.normals.cpu().numpy())
+    visible = torch.zeros(len(cloud), dtype=torch.bool, device=index.device)
+    visible[index[index >= 0]] = True
+    summary = {
+        "holdout": holdout,
+        "category": cloud.category,
+        "dataset": {"source": cfg.data.source, "objects": len(dataset), "categories": dataset.categories},
+        "points": len(cloud),
+        "predicted_category": pred.category,
+        "category_correct": category_ok,
+        "category_scores": {n: float(v) for n, v in zip(segmenter.bank.categories, scores.tolist(), strict=True)},
+        "point_accuracy": accuracy,
+        "point_accuracy_before_fusion": accuracy_voted,
+        "bank_objects": len(bank_clouds),
+        "bank_images": int(segmenter.bank.labels.shape[0]),
+        "prototypes": {segmenter.bank.categories[k]: [segmenter.bank.object_names[o] for o in ps]
+                       for k, ps in enumerate(segmenter.bank.prototypes)},
+        "mode": cfg.bish.mode,
+        "fusion": cfg.bish.fusion,
+        "views": int(index.shape[0]),
+        "image_size": list(index.shape[1:]),
+        "visible_point_fraction": float(visible.float().mean()),
+        "foreground_pixels_per_view": float((index >= 0).sum(dim=(1, 2)).float().mean()),
+        "bank_build_seconds": t_bank,
+        "predict_seconds": t_pred,
+        "total_seconds": time.perf_counter() - t0,
+        "device": str(device),
+        "files": [str(p) for p in (sil_png, lab_png, seg_png, ply, ply_pred)],
+    }
+    tmp = os.path.join(out, ".summary.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(tmp, os.path.join(out, "summary.json"))
+    return summary
+
+
+def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category: str,
+                          accuracy: float | None, n_views: int = 8) -> np.ndarray:
+    """Rows: ground-truth label images, transferred labels, errors (red), for ``n_views`` spread views."""
+    V = gt.shape[0]
+    pick = np.linspace(0, V - 1, min(n_views, V)).round().astype(int)
+    err = np.where((gt[pick] >= 0) & (gt[pick] != pred[pick]), 3, np.where(gt[pick] >= 0, 7, -1))
+    rows = np.concatenate([viz.colorize_labels(gt[pick]), viz.colorize_labels(pred[pick]),
+                           viz.colorize_labels(err)], axis=0)
+    acc = f"{100 * accuracy:.1f} % of points correct" if accuracy is not None else "wrong category"
+    title = f"{name}: ground truth (top), BiSH-PA as {category} (middle), errors in red (bottom); {acc}"
+    return viz.put_title(viz.image_grid(rows, len(pick)), title)
+
+
+def main(argv: list[str]) -> int:
+    from bishtorch.cli.hydra_compose import compose
+
+    if any(a in ("-h", "--help") for a in argv):
+        print("usage: bishtorch demo [key=value ...]   e.g. bishtorch demo data.per_category=2 out_dir=/tmp/demo")
+        return 0
+    try:
+        cfg = build(DemoCfg, compose("demo", argv))
+        summary = run(cfg)
+    except (ConfigError, FileNotFoundError) as e:
+        print(f"bishtorch demo: {e}", file=sys.stderr)
+        return 2
+    acc = summary["point_accuracy"]
+    print(f"held-out object {summary['holdout']} ({summary['category']}, {summary['points']} points, "
+          f"{summary['views']} views of {summary['image_size'][0]}x{summary['image_size'][1]}) against a bank of "
+          f"{summary['bank_objects']} objects ({summary['bank_build_seconds']:.1f} s to build)")
+    print(f"  categorized as {summary['predicted_category']} "
+          f"({'correct' if summary['category_correct'] else 'WRONG'}), in {summary['predict_seconds']:.2f} s "
+          f"on {summary['device']}")
+    print(f"  point accuracy: {100 * acc:.2f} %" if acc is not None else
+          "  point accuracy: not defined (wrong category: the labels belong to another label set)")
+    for p in summary["files"]:
+        print(f"  wrote {p}")
+    return 0

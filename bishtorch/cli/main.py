@@ -1,0 +1,38 @@
+"""The ``bishtorch`` console entry point: ``bishtorch <command> [args...]``.
+
+Each command lives in its own module and is imported only when called, so ``bishtorch --help`` is fast.
+Commands that run experiments take Hydra overrides (``key=value``); Hydra stays in ``bishtorch/cli``.
+"""
+
+import importlib
+import sys
+
+COMMANDS = {
+    "demo": ("bishtorch.cli.demo", "Procedural dataset -> render a held-out object -> pictures and PLY"),
+    "golden-check": ("bishtorch.golden.cli", "Compare our kernels with the released C++ golden vectors"),
+    "bench": ("bishtorch.cli.bench", "Run the benchmarks and write JSON results"),
+    "train": ("baselines.pointnet.cli", "Train / evaluate the PointNet baselines on the shared folds"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: bishtorch <command> [args...]", "", "commands:"]
+    lines += [f"  {name:<14} {help_}" for name, (_, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"bishtorch: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Labelled object datasets and their folds, shared by BiSH-PA and the PointNet baselines.
+
+One :class:`ObjectDataset` holds the meshes and (lazily, cached on disk) their surfel clouds; folds are
+indices into it, so every method that trains or matches on a fold sees the very same objects.
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, NamedTuple
+
+import numpy as np
+from sklearn.model_selection import StratifiedKFold, train_test_split
+from tqdm.auto import tqdm
+
+from bishtorch.data.cache import SurfelCache
+from bishtorch.data.surfels import SurfelCfg
+from bishtorch.structures import LabeledMesh, SurfelCloud
+
+
+@dataclass
+class DataCfg:
+    """Which objects to load and how to turn them into clouds.
+
+    Attributes:
+        source: ``"procedural"`` (generated, no download: the embedded default) or ``"psb"``.
+        categories: category names to keep (``None`` = all of the source).
+        per_category: procedural objects per category.
+        seed: procedural generation seed.
+        psb_root: folder or ``.tar.xz`` of the labelled PSB (``None`` = ``$BISHTORCH_PSB`` or the shared copy).
+        verify_checksums: check PSB files against the manifest.
+        surfels: mesh -> cloud settings.
+        cache_dir: surfel cache folder (``None`` = ``$BISHTORCH_CACHE`` or ``<repo>/.cache``).
+    """
+
+    source: Literal["procedural", "psb"] = "procedural"
+    categories: list[str] | None = None
+    per_category: int = 5
+    seed: int = 0
+    psb_root: str | None = None
+    verify_checksums: bool = True
+    surfels: SurfelCfg = field(default_factory=lambda: SurfelCfg(method="sample", num_points=3000,
+                                                                  half_diagonal_m=None, radius_rule="knn"))
+    cache_dir: str | None = None
+
+
+class Fold(NamedTuple):
+    """Indices into an :class:`ObjectDataset`: ``train`` (labelled bank / training set) and ``test``."""
+
+    train: np.ndarray
+    test: np.ndarray
+
+
+def stratified_folds(categories: list[str], k: int = 4, seed: int = 0) -> list[Fold]:
+    """k-fold cross-validation stratified by category, shuffled with ``seed`` (deterministic).
+
+    Args:
+        categories: category of each object, ``[O]``.
+        k: number of folds (each category needs at least ``k`` objects).
+        seed: shuffling seed; Table III repeats with seeds ``0..9``.
+
+    Returns:
+        ``k`` folds whose test sets partition ``range(O)``.
+    """
+    cats = np.asarray(categories)
+    names, counts = np.unique(cats, return_counts=True)
+    if k < 2:
+        raise ValueError(f"k-fold needs k >= 2, got {k}")
+    if counts.min() < k:
+        small = ", ".join(f"{n} ({c})" for n, c in zip(names, counts, strict=True) if c < k)
+        raise ValueError(f"{k}-fold cross-validation needs >= {k} objects per category; too few: {small}")
+    skf = StratifiedKFold(n_splits=k, shuffle=True, random_state=seed)
+    return [Fold(np.sort(tr), np.sort(te)) for tr, te in skf.split(np.zeros(len(cats)), cats)]
+
+
+def validation_split(train: np.ndarray, categories: list[str], fraction: float = 0.1,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Split training indices into (fit, validation), stratified when every category allows it."""
+    cats = np.asarray(categories)[train]
+    n_val = max(1, int(round(fraction * len(train))))
+    stratify = cats if np.unique(cats).size <= n_val and np.unique(cats, return_counts=True)[1].min() >= 2 else None
+    fit, val = train_test_split(train, test_size=n_val, random_state=seed, stratify=stratify)
+    return np.sort(fit), np.sort(val)
+
+
+def load_meshes(cfg: DataCfg, progress: bool = False) -> list[LabeledMesh]:
+    """Load or generate the meshes named by ``cfg``, sorted by (category, name)."""
+    if cfg.source == "procedural":
+        from bishtorch.data import procedural
+
+        meshes = procedural.make_dataset(categories=cfg.categories, per_category=cfg.per_category, seed=cfg.seed)
+    elif cfg.source == "psb":
+        from bishtorch.data.psb import PSBDataset
+
+        meshes = PSBDataset(cfg.psb_root, verify=cfg.verify_checksums).load(cfg.categories, progress=progress)
+    else:
+        raise ValueError(f"data.source must be 'procedural' or 'psb', got {cfg.source!r}")
+    return sorted(meshes, key=lambda m: (m.category, m.name))
+
+
+class ObjectDataset:
+    """Labelled objects of several categories, with surfel clouds computed on demand and cached.
+
+    Args:
+        meshes: the objects.
+        surfels: mesh -> cloud settings.
+        cache_dir: cache folder (``None`` = default).
+    """
+
+    def __init__(self, meshes: list[LabeledMesh], surfels: SurfelCfg = SurfelCfg(),
+                 cache_dir: str | Path | None = None):
+        if not meshes:
+            raise ValueError("ObjectDataset needs at least one mesh")
+        self.meshes = list(meshes)
+        self.surfel_cfg = surfels
+        self.cache = SurfelCache(cache_dir)
+        self._clouds: dict[int, SurfelCloud] = {}
+
+    @classmethod
+    def from_cfg(cls, cfg: DataCfg, progress: bool = False) -> "ObjectDataset":
+        return cls(load_meshes(cfg, progress), cfg.surfels, cfg.cache_dir)
+
+    def __len__(self) -> int:
+        return len(self.meshes)
+
+    @property
+    def names(self) -> list[str]:
+        return [m.name for m in self.meshes]
+
+    @property
+    def object_categories(self) -> list[str]:
+        """Category of each object, ``[O]``."""
+        return [m.category for m in self.meshes]
+
+    @property
+    def categories(self) -> list[str]:
+        """Sorted category names."""
+        return sorted(set(self.object_categories))
+
+    def label_names(self, category: str) -> tuple[str, ...]:
+        return next(m.label_names for m in self.meshes if m.category == category)
+
+    def cloud(self, i: int) -> SurfelCloud:
+        """Surfel cloud of object ``i`` (computed once, cached on disk)."""
+        if i not in self._clouds:
+            self._clouds[i] = self.cache.get_or_compute(self.meshes[i], self.surfel_cfg)
+        return self._clouds[i]
+
+    def clouds(self, indices=None, progress: bool = False) -> list[SurfelCloud]:
+        idx = range(len(self)) if indices is None else indices
+        return [self.cloud(int(i)) for i in tqdm(idx, desc="surfels", unit="obj", disable=not progress)]
+
+    def folds(self, k: int = 4, seed: int = 0) -> list[Fold]:
+        """Stratified k-fold split of this dataset (see :func:`stratified_folds`)."""
+        return stratified_folds(self.object_categories, k, seed)

@@ -1,0 +1,41 @@
+"""Point cloud files (PLY / PCD through Open3D), written atomically."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def write_point_cloud(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None,
+                      normals: np.ndarray | None = None) -> Path:
+    """Write ``[N, 3]`` points (optional ``[N, 3]`` uint8 RGB colours and normals) to a .ply or .pcd file."""
+    import open3d as o3d
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    if colors is not None:
+        pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, dtype=np.float64) / 255.0)
+    if normals is not None:
+        pc.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
+        raise OSError(f"{path}: Open3D could not write the point cloud")
+    os.replace(tmp, path)
+    return path
+
+
+def read_point_cloud(path: str | Path) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Read a .ply / .pcd file -> ``(points [N,3], colors [N,3] uint8 or None, normals [N,3] or None)``."""
+    import open3d as o3d
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such point cloud file")
+    pc = o3d.io.read_point_cloud(str(path))
+    pts = np.asarray(pc.points)
+    if len(pts) == 0:
+        raise ValueError(f"{path}: no points read")
+    colors = (np.asarray(pc.colors) * 255).round().astype(np.uint8) if pc.has_colors() else None
+    normals = np.asarray(pc.normals) if pc.has_normals() else None
+    return pts, colors, normals

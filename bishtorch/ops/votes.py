@@ -1,0 +1,162 @@
+"""Back-projection votes, arg-max labels and 1-NN fill of unvoted points (bish_spec.md section 8.3).
+
+Every foreground test pixel (index image ``>= 0``) adds its weight ``w`` to the vote of the visible point for
+the transferred label. ``"fidelity"``: an uncovered ("white", ``-1``) pixel votes for an extra class, column
+``L`` (it can win; the point's label is then ``-1``). ``"clean"``: white pixels are skipped. Votes are divided
+by the global sum of the counted weights.
+
+Ties of the arg-max go to the label that was voted first (the code's ``std::sort`` kept first-voted-first).
+Votes are added view by view in ``order`` (the code's ``matched_order``), pixels in row-major order, so the
+first-vote time of a (point, label) is ``rank(view) * H * W + flat pixel index``. Accumulation is in float64.
+
+Points without any vote take the label of the nearest voted point (3-D Euclidean, ties by smallest index).
+"""
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+MODES = ("fidelity", "clean")
+
+
+class Votes(NamedTuple):
+    """Accumulated votes.
+
+    Attributes:
+        votes: ``[N, L + 1]`` float64 normalised votes (fidelity: column ``L`` = white; clean: always 0).
+        first: ``[N, L + 1]`` int64 first-vote time, ``-1`` where no vote.
+        count: ``[N, L + 1]`` int64 number of votes.
+        total: ``[]`` float64 sum of all counted weights (the normaliser).
+    """
+
+    votes: Tensor
+    first: Tensor
+    count: Tensor
+    total: Tensor
+
+
+def accumulate_votes(
+    index: Tensor,
+    labels: Tensor,
+    weights: Tensor,
+    num_points: int,
+    num_labels: int,
+    order: Tensor | None = None,
+    mode: str = "fidelity",
+) -> Votes:
+    """Scatter-add the per-pixel weights into per-point label votes.
+
+    Args:
+        index: ``[V, H, W]`` int visible point id, ``-1`` = background.
+        labels: ``[V, H, W]`` int transferred label, ``-1`` = white (uncovered) or background.
+        weights: ``[V, H, W]`` float confidence weight.
+        num_points: ``N``.
+        num_labels: ``L`` (labels are ``0..L-1``).
+        order: ``[V]`` view indices in the order votes are added (default ``0..V-1``); only tie-breaking uses it.
+        mode: ``"fidelity"`` (white is class ``L``) or ``"clean"`` (white skipped).
+
+    Returns:
+        :class:`Votes`.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    V, H, W = index.shape
+    device = index.device
+    L1 = num_labels + 1
+    if order is None:
+        order = torch.arange(V, device=device)
+    rank = torch.empty(V, dtype=torch.long, device=device)
+    rank[order.long()] = torch.arange(V, device=device)
+    keep = index >= 0
+    if mode == "clean":
+        keep = keep & (labels >= 0)
+    col = torch.where(labels >= 0, labels.long(), num_labels)  # [V, H, W]
+    time = rank[:, None, None] * (H * W) + torch.arange(H * W, device=device).reshape(1, H, W)
+    key = index.long()[keep] * L1 + col[keep]  # [Q]
+    w = weights[keep].double()
+    votes = torch.zeros(num_points * L1, dtype=torch.float64, device=device).index_add_(0, key, w)
+    count = torch.zeros(num_points * L1, dtype=torch.long, device=device).index_add_(
+        0, key, torch.ones_like(key)
+    )
+    big = torch.iinfo(torch.long).max
+    first = torch.full((num_points * L1,), big, dtype=torch.long, device=device)
+    first = first.scatter_reduce(0, key, time[keep], reduce="amin")
+    first = torch.where(count > 0, first, -1)
+    total = w.sum()
+    norm = votes / total if total > 0 else votes
+    return Votes(
+        norm.reshape(num_points, L1), first.reshape(num_points, L1), count.reshape(num_points, L1), total
+    )
+
+
+def argmax_votes(v: Votes) -> tuple[Tensor, Tensor]:
+    """Arg-max label per point, ties to the first-voted label.
+
+    Returns:
+        ``(labels, voted)``: ``[N]`` int64 (``-1`` = white won; meaningless where not voted) and ``[N]`` bool.
+    """
+    N, L1 = v.votes.shape
+    has = v.count > 0
+    vals = torch.where(has, v.votes, -torch.inf)
+    best = vals.amax(1, keepdim=True)
+    big = torch.iinfo(torch.long).max
+    cand = has & (vals == best)
+    col = torch.where(cand, v.first, big).argmin(1)
+    labels = torch.where(col == L1 - 1, -1, col)
+    return labels, has.any(1)
+
+
+def nearest_index(query: Tensor, ref: Tensor, chunk: int = 2048) -> Tensor:
+    """Index into ``ref [M, 3]`` of the nearest point of each ``query [Q, 3]`` (float64, ties: smallest index)."""
+    out = torch.empty(query.shape[0], dtype=torch.long, device=query.device)
+    r = ref.double()
+    for s in range(0, query.shape[0], chunk):
+        q = query[s : s + chunk].double()
+        d2 = ((q[:, None, :] - r[None, :, :]) ** 2).sum(-1)  # [q, M]
+        out[s : s + chunk] = d2.argmin(1)
+    return out
+
+
+def fill_unvoted(points: Tensor, labels: Tensor, voted: Tensor) -> Tensor:
+    """Give every unvoted point the label of its nearest voted point (1-NN in 3-D).
+
+    Args:
+        points: ``[N, 3]`` float.
+        labels: ``[N]`` int64 labels (read only where ``voted``).
+        voted: ``[N]`` bool.
+
+    Returns:
+        ``[N]`` int64 labels; unchanged if no point is voted.
+    """
+    out = labels.clone()
+    if voted.all() or not voted.any():
+        return out
+    src = torch.nonzero(voted)[:, 0]
+    dst = torch.nonzero(~voted)[:, 0]
+    out[dst] = labels[src[nearest_index(points[dst], points[src])]]
+    return out
+
+
+def vote_labels(
+    points: Tensor,
+    index: Tensor,
+    labels: Tensor,
+    weights: Tensor,
+    num_labels: int,
+    order: Tensor | None = None,
+    mode: str = "fidelity",
+) -> tuple[Tensor, Votes, Tensor]:
+    """Votes, arg-max and 1-NN fill in one call (the code's ``-LABELED`` cloud).
+
+    Args:
+        points: ``[N, 3]`` test cloud.
+        index, labels, weights, order, mode: as in :func:`accumulate_votes`.
+        num_labels: ``L``.
+
+    Returns:
+        ``(point_labels [N] int64, votes, voted [N] bool)``.
+    """
+    v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode)
+    lab, voted = argmax_votes(v)
+    return fill_unvoted(points, lab, voted), v, voted

@@ -1,0 +1,270 @@
+"""The image bank: the preprocessed labelled dataset (label images and slabs of every view of every cloud).
+
+Built once from labelled clouds (render -> label images -> slabs of both directions with ``K_d`` slabs ->
+prototypes per category), saved to and loaded from one file with the settings and the data checksums it was
+built from. Loading with other settings is an error, never a silent rebuild.
+"""
+
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from bishtorch.ops.image_distance import image_distance, prepare_slabs
+from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
+from bishtorch.pipeline.render import RenderCfg, label_images, render_views
+from bishtorch.pipeline.views import ViewsCfg
+from bishtorch.structures import CloudBatch, Slabs, SurfelCloud
+
+BANK_FORMAT = 1
+
+
+@dataclass
+class BankCfg:
+    """How the bank is built.
+
+    Attributes:
+        k_data: slabs per dataset image (paper: 5).
+        k_proto: prototype objects per category (paper: 2).
+        proto_seed: seed of the k-medoids start.
+        mode: ``"fidelity"`` (the released code) or ``"clean"`` for slab cutting and the DP.
+        batch_clouds: clouds rendered per batch while building.
+    """
+
+    k_data: int = 5
+    k_proto: int = 2
+    proto_seed: int = 0
+    mode: str = "fidelity"
+    batch_clouds: int = 4
+
+
+def cloud_checksum(cloud: SurfelCloud) -> str:
+    """sha256 of a cloud's points, normals, radii and labels."""
+    h = hashlib.sha256()
+    for t in (cloud.points, cloud.normals, cloud.radii, cloud.labels):
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+class BankMismatchError(ValueError):
+    """A saved bank was built with other settings or data than those requested."""
+
+
+@dataclass
+class ImageBank:
+    """Label images and slabs of every view of every labelled cloud, grouped by category.
+
+    Images are ordered by (category, object name, view index); ties in retrieval go to the first.
+
+    Attributes:
+        categories: sorted category names ``[C]``.
+        label_names: label names per category.
+        object_names: ``[O]`` object names; ``object_category [O]`` their category index.
+        image_object: ``[M]`` object index of each image; ``image_view [M]`` its view index.
+        labels: ``[M, H, W]`` int8 label images (-1 background).
+        slabs_h, slabs_v: ``[M, K_d]`` slabs of both directions.
+        prototypes: ``[C]`` lists of prototype object indices.
+        settings: the views, render and bank settings it was built with (plain dicts).
+        checksums: ``[O]`` sha256 of each source cloud.
+    """
+
+    categories: list[str]
+    label_names: dict[str, tuple[str, ...]]
+    object_names: list[str]
+    object_category: Tensor
+    image_object: Tensor
+    image_view: Tensor
+    labels: Tensor
+    slabs_h: Slabs
+    slabs_v: Slabs
+    prototypes: list[list[int]]
+    settings: dict
+    checksums: list[str]
+
+    # --- derived views of the bank ---------------------------------------------------------------------------
+    @property
+    def image_category(self) -> Tensor:
+        """``[M]`` category index of each image."""
+        return self.object_category[self.image_object]
+
+    def category_images(self, c: int) -> Tensor:
+        """Indices of the images of category ``c``."""
+        return torch.nonzero(self.image_category == c).flatten()
+
+    def prototype_images(self) -> Tensor:
+        """Indices of the images of all prototype objects, in category order."""
+        protos = torch.tensor([o for ps in self.prototypes for o in ps], dtype=torch.long)
+        return torch.nonzero(torch.isin(self.image_object, protos)).flatten()
+
+    def to(self, device) -> "ImageBank":
+        mv = lambda s: Slabs(*(t.to(device) for t in s))  # noqa: E731
+        return dataclasses.replace(self, object_category=self.object_category.to(device),
+                                   image_object=self.image_object.to(device), image_view=self.image_view.to(device),
+                                   labels=self.labels.to(device), slabs_h=mv(self.slabs_h), slabs_v=mv(self.slabs_v))
+
+    # --- building --------------------------------------------------------------------------------------------
+    @classmethod
+    def build(cls, clouds: list[SurfelCloud], views: ViewsCfg, render: RenderCfg, cfg: BankCfg = BankCfg(),
+              progress: bool = False) -> "ImageBank":
+        """Render, cut and index labelled clouds; choose prototypes per category.
+
+        Args:
+            clouds: labelled clouds (labels in their category's label ids); all on one device.
+            views, render, cfg: settings (stored in the bank).
+            progress: show progress bars.
+        """
+        if not clouds:
+            raise ValueError("ImageBank.build: no labelled clouds")
+        for c in clouds:
+            if len(c) == 0:
+                raise ValueError(f"ImageBank.build: cloud {c.name} has no points")
+            if not torch.isfinite(c.points).all():
+                raise ValueError(f"ImageBank.build: cloud {c.name} has non-finite coordinates")
+        order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
+        clouds = [clouds[i] for i in order]
+        names = [c.name for c in clouds]
+        if len(set(names)) != len(names):
+            raise ValueError("ImageBank.build: object names must be unique")
+        categories = sorted({c.category for c in clouds})
+        label_names = {}
+        for c in clouds:
+            if label_names.setdefault(c.category, c.label_names) != c.label_names:
+                raise ValueError(f"ImageBank.build: {c.name} has labels {c.label_names}, other {c.category} "
+                                 f"objects have {label_names[c.category]}")
+        lab_chunks, sh, sv = [], [], []
+        bar = tqdm(total=len(clouds), desc="bank", unit="cloud", disable=not progress)
+        for lo in range(0, len(clouds), cfg.batch_clouds):
+            part = clouds[lo:lo + cfg.batch_clouds]
+            batch = CloudBatch.from_clouds(part)
+            res = render_views(batch, views, render)
+            lab = label_images(res.index, batch.labels)                    # [b, V, H, W]
+            b, V, H, W = lab.shape
+            lab = lab.reshape(b * V, H, W)
+            h, v = cut_slabs_hv(lab >= 0, cfg.k_data, cfg.mode)
+            lab_chunks.append(lab.to(torch.int8))
+            sh.append(h)
+            sv.append(v)
+            bar.update(len(part))
+        bar.close()
+        cat_slabs = lambda parts: Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))  # noqa: E731
+        labels = torch.cat(lab_chunks, 0)
+        V = labels.shape[0] // len(clouds)
+        dev = labels.device
+        bank = cls(
+            categories=categories, label_names=label_names, object_names=names,
+            object_category=torch.tensor([categories.index(c.category) for c in clouds], device=dev),
+            image_object=torch.arange(len(clouds), device=dev).repeat_interleave(V),
+            image_view=torch.arange(V, device=dev).repeat(len(clouds)),
+            labels=labels, slabs_h=cat_slabs(sh), slabs_v=cat_slabs(sv), prototypes=[],
+            settings=_settings(views, render, cfg), checksums=[cloud_checksum(c) for c in clouds],
+        )
+        bank.prototypes = bank.choose_prototypes(cfg.k_proto, cfg.proto_seed, cfg.mode, progress)
+        return bank
+
+    def choose_prototypes(self, k: int, seed: int, mode: str, progress: bool = False) -> list[list[int]]:
+        """k-medoids on the object-to-object BiSH_s distance within each category (bish_spec.md 7.2)."""
+        out = []
+        for c in tqdm(range(len(self.categories)), desc="prototypes", disable=not progress):
+            idx = self.category_images(c)
+            objs = torch.unique(self.image_object[idx])
+            if len(objs) <= k:
+                out.append(objs.tolist())
+                continue
+            h, v = prepare_slabs(_sel(self.slabs_h, idx)), prepare_slabs(_sel(self.slabs_v, idx))
+            D = image_distance(h, v, h, v, mode).D                      # [m, m], both cut with K_d
+            local = torch.searchsorted(objs, self.image_object[idx])
+            M = object_distance_matrix(D, local, len(objs))
+            out.append([int(objs[i]) for i in kmedoids(M, k, seed)])
+        return out
+
+    # --- persistence -----------------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the bank to one file atomically."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "format": BANK_FORMAT, "categories": self.categories, "label_names": self.label_names,
+            "object_names": self.object_names, "object_category": self.object_category.cpu(),
+            "image_object": self.image_object.cpu(), "image_view": self.image_view.cpu(),
+            "labels": self.labels.cpu(), "slabs_h": tuple(t.cpu() for t in self.slabs_h),
+            "slabs_v": tuple(t.cpu() for t in self.slabs_v), "prototypes": self.prototypes,
+            "settings": json.dumps(self.settings, sort_keys=True), "checksums": self.checksums,
+        }
+        buf = io.BytesIO()
+        torch.save(payload, buf)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(buf.getvalue())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, views: ViewsCfg | None = None, render: RenderCfg | None = None,
+             cfg: BankCfg | None = None, clouds: list[SurfelCloud] | None = None) -> "ImageBank":
+        """Load a saved bank, checking it against the requested settings and source clouds.
+
+        Raises:
+            BankMismatchError: a setting or a cloud checksum differs (the message names the first difference).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no image bank file")
+        try:
+            p = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupt or foreign file
+            raise BankMismatchError(f"{path}: not a readable image bank ({e})") from None
+        if not isinstance(p, dict) or p.get("format") != BANK_FORMAT:
+            raise BankMismatchError(f"{path}: unknown bank format {p.get('format') if isinstance(p, dict) else p!r}")
+        bank = cls(
+            categories=p["categories"], label_names={k: tuple(v) for k, v in p["label_names"].items()},
+            object_names=p["object_names"], object_category=p["object_category"], image_object=p["image_object"],
+            image_view=p["image_view"], labels=p["labels"], slabs_h=Slabs(*p["slabs_h"]), slabs_v=Slabs(*p["slabs_v"]),
+            prototypes=p["prototypes"], settings=json.loads(p["settings"]), checksums=p["checksums"],
+        )
+        if views is not None and render is not None and cfg is not None:
+            want = _settings(views, render, cfg)
+            for key in sorted(set(want) | set(bank.settings)):
+                if want.get(key) != bank.settings.get(key):
+                    raise BankMismatchError(f"{path}: bank built with {key}={bank.settings.get(key)}, "
+                                            f"requested {key}={want.get(key)}")
+        if clouds is not None:
+            got = {c.name: cloud_checksum(c) for c in clouds}
+            known = dict(zip(bank.object_names, bank.checksums, strict=True))
+            if set(got) != set(known):
+                raise BankMismatchError(f"{path}: bank holds objects {sorted(known)[:5]}..., requested "
+                                        f"{sorted(got)[:5]}... ({len(known)} vs {len(got)})")
+            for name in sorted(got):
+                if got[name] != known[name]:
+                    raise BankMismatchError(f"{path}: cloud {name} differs from the one the bank was built from")
+        return bank
+
+
+def _sel(s: Slabs, idx: Tensor) -> Slabs:
+    return Slabs(*(t[idx] for t in s))
+
+
+def _flatten(prefix: str, d: dict) -> dict:
+    return {f"{prefix}.{k}": (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _settings(views: ViewsCfg, render: RenderCfg, cfg: BankCfg) -> dict:
+    out = {}
+    out.update(_flatten("views", dataclasses.asdict(views)))
+    out.update(_flatten("render", dataclasses.asdict(render)))
+    bank = dataclasses.asdict(cfg)
+    bank.pop("batch_clouds")                                   # does not change the result
+    out.update(_flatten("bank", bank))
+    return out

@@ -1,0 +1,87 @@
+"""Matching stage: slab pairs of selected matches, retrieval with deterministic ties, categorization scores."""
+
+import torch
+from torch import Tensor
+
+from bishtorch.ops.confidence import slab_cost_matrix
+from bishtorch.ops.slab_dp import slab_dp, slab_dp_backtrack
+from bishtorch.ops.transfer import pairs_to_tensor
+from bishtorch.structures import Slabs
+
+
+def select_slabs(slabs: Slabs, idx: Tensor) -> Slabs:
+    """Slabs of the images ``idx`` (``[*]`` indices into the leading axis)."""
+    return Slabs(*(t[idx] for t in slabs))
+
+
+def argmin_first(D: Tensor, rank: Tensor | None = None) -> Tensor:
+    """Arg-min over the last axis with ties to the smallest ``rank`` (default: the smallest index).
+
+    Args:
+        D: ``[*, M]`` integer distances.
+        rank: ``[M]`` tie-break order (the released code's directory order in fidelity runs of the golden set).
+
+    Returns:
+        ``[*]`` int64 indices.
+    """
+    M = D.shape[-1]
+    r = torch.arange(M, device=D.device) if rank is None else rank.to(D.device).long()
+    return (D.long() * M + r).argmin(-1)
+
+
+def matched_pairs(test: Slabs, bank: Slabs) -> tuple[Tensor, Tensor]:
+    """Back-tracked slab pairs of ``V`` (test image, matched bank image) pairs, one direction.
+
+    Args:
+        test: test slabs ``[V, Kt]``.
+        bank: the matched bank slabs ``[V, Kd]`` (one per test image).
+
+    Returns:
+        ``pairs [V, P, 2]`` (-1 padded, the released code's order) and DP costs ``[V]``.
+    """
+    C = slab_cost_matrix(test, bank)                                   # [V, Kt, Kd]
+    V = C.shape[0]
+    cost = slab_dp(C, test.n, bank.n)
+    lists = [slab_dp_backtrack(C[v].cpu(), int(test.n[v]), int(bank.n[v])) for v in range(V)]
+    return pairs_to_tensor(lists, device=C.device), cost
+
+
+def category_scores(D: Tensor, category_of_image: Tensor, num_categories: int,
+                    variant: str = "released") -> Tensor:
+    """Categorization scores of test image sets against per-category (prototype) image sets.
+
+    ``"released"`` (the released code): ``score(c) = sum over test views t of min over images s of c of
+    D(t, s)``. ``"symmetric"`` (paper eq. 3 and 5): ``min`` of that sum and ``sum over images s of c of min
+    over test views t of D(t, s)``. The test image is BiSH's first argument in both terms. With the released
+    code's degenerate DP (fidelity mode, bish_spec.md 6.3) a test view with few slabs costs almost nothing
+    against any image, which makes the second term unreliable: use ``"symmetric"`` with the clean mode.
+
+    Args:
+        D: ``[B, V, P]`` distances from each cloud's ``V`` test views to ``P`` prototype images; ``inf``
+            marks pairs that can never match (masked views, images without slabs). In the symmetric term a
+            prototype image that no test view can match is left out of the sum.
+        category_of_image: ``[P]`` category index of each prototype image.
+        num_categories: ``C``.
+        variant: ``"released"`` or ``"symmetric"``.
+
+    Returns:
+        ``[B, C]`` float64 scores (smaller is better; ``inf`` for a category without images).
+    """
+    if variant not in ("released", "symmetric"):
+        raise ValueError(f"categorization variant must be 'released' or 'symmetric', got {variant!r}")
+    B, V, P = D.shape
+    d = D.to(torch.float64)
+    inf = torch.full((B, V, num_categories), float("inf"), dtype=torch.float64, device=D.device)
+    cat = category_of_image.to(D.device).long()
+    per_cat = inf.scatter_reduce(2, cat.expand(B, V, P), d, reduce="amin", include_self=True)  # [B, V, C]
+    score = per_cat.sum(1)                                                                   # [B, C]
+    if variant == "symmetric":
+        col_min = d.amin(1)                                                                  # [B, P]
+        col_min = torch.where(torch.isfinite(col_min), col_min, 0.0)
+        other = torch.zeros(B, num_categories, dtype=torch.float64, device=D.device)
+        other.index_add_(1, cat, col_min)
+        has = torch.zeros(num_categories, dtype=torch.bool, device=D.device)
+        has[cat] = True
+        other = torch.where(has, other, float("inf"))
+        score = torch.minimum(score, other)
+    return score

@@ -1,0 +1,226 @@
+"""BiSH-PA segmenter: the only module that knows the order of the stages.
+
+``BishSegmenter.build(clouds, cfg)`` renders and indexes labelled clouds into an :class:`ImageBank`;
+``categorize`` scores test clouds against the prototypes of every category, ``segment`` transfers part labels
+from the best-matching bank view of each test view and fuses them on the points, ``predict`` does both.
+"""
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from bishtorch.ops.confidence import confidence_weights
+from bishtorch.ops.graphcut import graphcut_labels
+from bishtorch.ops.image_distance import image_distance, prepare_slabs
+from bishtorch.ops.slab_dp import INF_COST
+from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.ops.smoothing import smooth_labels
+from bishtorch.ops.transfer import pixel_map, transfer_labels
+from bishtorch.ops.votes import vote_labels
+from bishtorch.pipeline.bank import BankCfg, ImageBank
+from bishtorch.pipeline.match import argmin_first, category_scores, matched_pairs, select_slabs
+from bishtorch.pipeline.render import RenderCfg, render_views
+from bishtorch.pipeline.views import ViewsCfg
+from bishtorch.structures import CloudBatch, SurfelCloud
+
+MIN_POINTS = 10
+
+
+@dataclass
+class BishCfg:
+    """BiSH-PA matching and fusion settings.
+
+    Attributes:
+        k_test: slabs per test image (paper: 10).
+        mode: ``"fidelity"`` (the released code, quirks included) or ``"clean"`` (spec's fixes: exact nearest
+            foreground fill, uniform weights, no "white" votes, +inf for degenerate DPs, smoothing to
+            convergence).
+        categorize: ``"released"`` (test-to-prototype sum) or ``"symmetric"`` (paper eq. 3).
+        fusion: ``"knn"`` (the released code's smoothing) or ``"graphcut"`` (alpha-expansion, Potts).
+        graphcut_k, graphcut_lambda: kNN graph size and Potts weight of the graph cut.
+        max_bytes: memory bound of the distance computation (chunked over bank images).
+    """
+
+    k_test: int = 10
+    mode: str = "fidelity"
+    categorize: str = "released"
+    fusion: str = "knn"
+    graphcut_k: int = 10
+    graphcut_lambda: float = 0.5
+    max_bytes: int = 2**31
+
+
+@dataclass
+class SegmenterCfg:
+    views: ViewsCfg = field(default_factory=ViewsCfg)
+    render: RenderCfg = field(default_factory=RenderCfg)
+    bank: BankCfg = field(default_factory=BankCfg)
+    bish: BishCfg = field(default_factory=BishCfg)
+
+
+class TestViews(NamedTuple):
+    """Rendered and cut test views of a batch of clouds (``T = B * V`` images)."""
+
+    index: Tensor          # [B, V, H, W] point ids, -1 background
+    valid: Tensor          # [B, V] bool: view used (subset, non-empty silhouette)
+    slabs_h: object        # PreparedSlabs [T, K_t]
+    slabs_v: object
+
+
+class Prediction(NamedTuple):
+    """Result for one cloud.
+
+    Attributes:
+        category: predicted category name.
+        scores: ``[C]`` categorization scores (smaller is better).
+        labels: ``[N]`` final point labels in the predicted category's label ids (-1 = "white" in fidelity).
+        labels_voted: ``[N]`` labels after voting and 1-NN fill, before fusion.
+        matches: ``[V]`` bank image matched by each test view (-1 for unused views).
+        match_dist: ``[V]`` their distances.
+    """
+
+    category: str
+    scores: Tensor
+    labels: Tensor
+    labels_voted: Tensor
+    matches: Tensor
+    match_dist: Tensor
+
+
+class BishSegmenter:
+    """Categorize and segment point clouds by projective analysis against a labelled image bank."""
+
+    def __init__(self, bank: ImageBank, cfg: SegmenterCfg = SegmenterCfg()):
+        self.bank = bank
+        self.cfg = cfg
+        self._proto = None
+
+    @classmethod
+    def build(cls, clouds: list[SurfelCloud], cfg: SegmenterCfg = SegmenterCfg(),
+              progress: bool = False) -> "BishSegmenter":
+        return cls(ImageBank.build(clouds, cfg.views, cfg.render, cfg.bank, progress), cfg)
+
+    @classmethod
+    def load(cls, path, cfg: SegmenterCfg = SegmenterCfg(), clouds=None) -> "BishSegmenter":
+        return cls(ImageBank.load(path, cfg.views, cfg.render, cfg.bank, clouds), cfg)
+
+    def save(self, path):
+        return self.bank.save(path)
+
+    # --- stages ----------------------------------------------------------------------------------------------
+    def render_test(self, clouds: list[SurfelCloud], views: Tensor | None = None) -> TestViews:
+        """Render test clouds into index images and cut them into ``k_test`` slabs.
+
+        Args:
+            clouds: ``B`` test clouds.
+            views: optional ``[V]`` (or ``[B, V]``) bool mask of the virtual views to use (viewpoint-aware filter).
+        """
+        for c in clouds:
+            if len(c) < MIN_POINTS:
+                raise ValueError(f"cloud {c.name}: {len(c)} points, at least {MIN_POINTS} needed")
+            if not torch.isfinite(c.points).all():
+                raise ValueError(f"cloud {c.name}: non-finite point coordinates")
+        batch = CloudBatch.from_clouds(clouds)
+        res = render_views(batch, self.cfg.views, self.cfg.render)
+        B, V, H, W = res.index.shape
+        valid = torch.ones(B, V, dtype=torch.bool, device=res.index.device)
+        if views is not None:
+            valid &= views.to(valid.device).bool().expand(B, V)
+        sil = res.index >= 0
+        valid &= sil.flatten(2).any(-1)
+        h, v = cut_slabs_hv(sil.reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
+        return TestViews(res.index, valid, prepare_slabs(h), prepare_slabs(v))
+
+    def _distances(self, test: TestViews, images: Tensor) -> Tensor:
+        """``[B, V, len(images)]`` BiSH distances; unused views get ``INF_COST``."""
+        bank = self.bank
+        bh, bv = select_slabs(bank.slabs_h, images), select_slabs(bank.slabs_v, images)
+        D = image_distance(test.slabs_h, test.slabs_v, bh, bv, self.cfg.bish.mode,
+                           max_bytes=self.cfg.bish.max_bytes).D
+        B, V = test.valid.shape
+        return D.reshape(B, V, -1).masked_fill(~test.valid[..., None], INF_COST)
+
+    def categorize_views(self, test: TestViews) -> Tensor:
+        """``[B, C]`` scores against the prototypes (unused views count 0 in the released sum)."""
+        protos = self.bank.prototype_images()
+        D = self._distances(test, protos).to(torch.float64)
+        D = D.masked_fill(D >= INF_COST, float("inf"))
+        if self.cfg.bish.categorize == "released":
+            D = D.masked_fill(~test.valid[..., None], 0.0)               # unused views add nothing
+        return category_scores(D, self.bank.image_category[protos], len(self.bank.categories),
+                               self.cfg.bish.categorize)
+
+    def segment_views(self, cloud: SurfelCloud, test: TestViews, b: int, category: int) -> Prediction:
+        """Segment cloud ``b`` of ``test`` with the bank images of ``category``."""
+        cfg, bank = self.cfg.bish, self.bank
+        images = bank.category_images(category)
+        D = self._distances(_one(test, b), images)[0]                  # [V, m]
+        valid = test.valid[b]
+        n_valid = int(valid.sum())
+        V = valid.shape[0]
+        L = len(bank.label_names[bank.categories[category]])
+        matches = torch.full((V,), -1, dtype=torch.long, device=D.device)
+        dist = torch.full((V,), INF_COST, dtype=torch.long, device=D.device)
+        if n_valid == 0:
+            raise ValueError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
+        local = argmin_first(D)                                         # ties: first in (object, view) order
+        vid = torch.nonzero(valid).flatten()
+        matches[vid] = images[local[vid]]
+        dist[vid] = D[vid, local[vid]]
+        T = b * V + vid
+        th, tv = select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T)
+        mh, mv = select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid])
+        ph, ch = matched_pairs(th, mh)
+        pv, cv = matched_pairs(tv, mv)
+        index = test.index[b, vid]                                      # [v, H, W]
+        H, W = index.shape[1:]
+        pm = pixel_map(th, tv, mh, mv, ph, pv, H, W)
+        transferred = transfer_labels(index >= 0, bank.labels[matches[vid]].long(), pm, cfg.mode)
+        w = confidence_weights(th, tv, mh, mv, ph, pv, ch, cv, cfg.mode).w
+        order = torch.argsort(dist[vid], stable=True)                   # votes in ascending distance
+        pts = cloud.points.to(index.device)
+        lab, votes, voted = vote_labels(pts, index, transferred, w, L, order, cfg.mode)
+        if cfg.fusion == "knn":
+            final = smooth_labels(pts, lab, votes.votes, voted, L, cfg.mode)
+        elif cfg.fusion == "graphcut":
+            final = graphcut_labels(pts, votes.votes[:, :L], k=cfg.graphcut_k, lam=cfg.graphcut_lambda)
+        else:
+            raise ValueError(f"bish.fusion must be 'knn' or 'graphcut', got {cfg.fusion!r}")
+        return Prediction(bank.categories[category], torch.empty(0), final, lab, matches, dist)
+
+    # --- public API ------------------------------------------------------------------------------------------
+    def categorize(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[str]:
+        """Predicted category of each cloud (ties: the first category in sorted order)."""
+        clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
+        scores = self.categorize_views(self.render_test(clouds, views))
+        return [self.bank.categories[int(i)] for i in scores.argmin(1)]
+
+    def segment(self, cloud: SurfelCloud, category: str, views: Tensor | None = None) -> Prediction:
+        """Part labels of ``cloud`` assuming it belongs to ``category``."""
+        if category not in self.bank.categories:
+            raise KeyError(f"category {category!r} not in the bank ({', '.join(self.bank.categories)})")
+        test = self.render_test([cloud], views)
+        return self.segment_views(cloud, test, 0, self.bank.categories.index(category))
+
+    def predict(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[Prediction]:
+        """Categorize, then segment with the predicted category, for one cloud or a batch."""
+        clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
+        test = self.render_test(clouds, views)
+        scores = self.categorize_views(test)
+        out = []
+        for b, cloud in enumerate(clouds):
+            c = int(scores[b].argmin())
+            p = self.segment_views(cloud, test, b, c)
+            out.append(p._replace(scores=scores[b]))
+        return out
+
+
+def _one(test: TestViews, b: int) -> TestViews:
+    """Cloud ``b`` of a batch of test views (slabs stay the prepared ones of that cloud's images)."""
+    from bishtorch.ops.image_distance import _select
+
+    B, V = test.valid.shape
+    return TestViews(test.index[b:b + 1], test.valid[b:b + 1], _select(test.slabs_h, b * V, (b + 1) * V),
+                     _select(test.slabs_v, b * V, (b + 1) * V))

@@ -1,0 +1,140 @@
+"""Plain containers shared by the data layer, the renderer and BiSH-PA.
+
+Axis vocabulary used in shapes throughout the package:
+
+| axis | meaning |
+| --- | --- |
+| ``B`` | batch of clouds |
+| ``N`` | points (padded maximum) |
+| ``V`` | views |
+| ``H W`` | image rows, columns |
+| ``M`` | bank (dataset) images |
+| ``K`` | slabs (or top-k) |
+| ``L`` | part labels |
+| ``C`` | categories |
+| ``*`` | extra leading dimensions |
+
+Conventions: images are ``[row, col]`` with row 0 at the top; index images hold the id of the visible
+point or ``-1`` for background; label images hold the part label id or ``-1`` for background.
+"""
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+
+@dataclass
+class LabeledMesh:
+    """A triangle mesh with one part label per face.
+
+    Attributes:
+        name: unique object name, e.g. ``"Cup_21"`` or ``"jug_0003"``.
+        category: category name, e.g. ``"Cup"``.
+        vertices: ``[V, 3]`` float64 vertex positions (any unit until scaled).
+        faces: ``[F, 3]`` int64 vertex indices (0-based).
+        face_labels: ``[F]`` int64 label ids, indices into ``label_names``.
+        label_names: the category's label names; id ``k`` is ``label_names[k]``.
+        source: where the mesh came from (file path or generator description).
+    """
+
+    name: str
+    category: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_labels: np.ndarray
+    label_names: tuple[str, ...]
+    source: str = ""
+
+
+@dataclass
+class SurfelCloud:
+    """A labelled surfel cloud: points with normals, disk radii and part labels.
+
+    Attributes:
+        name, category: as in :class:`LabeledMesh`.
+        points: ``[N, 3]`` float32, metres.
+        normals: ``[N, 3]`` float32 unit normals (sign arbitrary).
+        radii: ``[N]`` float32 surfel disk radii, metres.
+        labels: ``[N]`` int64 part label ids (``-1`` = unknown).
+        label_names: the category's label names.
+    """
+
+    name: str
+    category: str
+    points: Tensor
+    normals: Tensor
+    radii: Tensor
+    labels: Tensor
+    label_names: tuple[str, ...] = field(default_factory=tuple)
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def to(self, device=None, dtype=None) -> "SurfelCloud":
+        f = dict(device=device, dtype=dtype) if dtype is not None else dict(device=device)
+        return SurfelCloud(
+            self.name, self.category, self.points.to(**f), self.normals.to(**f), self.radii.to(**f),
+            self.labels.to(device=device), self.label_names,
+        )
+
+
+class CloudBatch(NamedTuple):
+    """Padded batch of surfel clouds.
+
+    Attributes:
+        points: ``[B, N, 3]`` float, zero padded.
+        normals: ``[B, N, 3]`` float, zero padded.
+        radii: ``[B, N]`` float, zero padded.
+        labels: ``[B, N]`` int64, ``-1`` padded.
+        lengths: ``[B]`` int64 number of valid points of each cloud.
+    """
+
+    points: Tensor
+    normals: Tensor
+    radii: Tensor
+    labels: Tensor
+    lengths: Tensor
+
+    @staticmethod
+    def from_clouds(clouds: "list[SurfelCloud]") -> "CloudBatch":
+        if not clouds:
+            raise ValueError("CloudBatch.from_clouds: empty list of clouds")
+        B, N = len(clouds), max(len(c) for c in clouds)
+        ref = clouds[0].points
+        pts = ref.new_zeros(B, N, 3)
+        nrm = ref.new_zeros(B, N, 3)
+        rad = ref.new_zeros(B, N)
+        lab = torch.full((B, N), -1, dtype=torch.long, device=ref.device)
+        for i, c in enumerate(clouds):
+            n = len(c)
+            pts[i, :n], nrm[i, :n], rad[i, :n], lab[i, :n] = c.points, c.normals, c.radii, c.labels
+        lengths = torch.tensor([len(c) for c in clouds], dtype=torch.long, device=ref.device)
+        return CloudBatch(pts, nrm, rad, lab, lengths)
+
+
+class Slabs(NamedTuple):
+    """Slabs of a batch of images in one direction, padded to ``K`` slabs (see bish_spec.md section 5).
+
+    Attributes:
+        n: ``[*]`` int64 number of valid slabs (can be 0).
+        start: ``[*, K]`` int64 first row of each slab (inclusive), ``-1`` padding.
+        end: ``[*, K]`` int64 last row of each slab (inclusive), ``-1`` padding.
+        rep: ``[*, K]`` int64 representative row, ``-1`` padding.
+        height: ``[*, K]`` int64 ``end - start + 1``, ``-1`` padding.
+        line: ``[*, K, W]`` bool foreground of the representative row, border columns 0 and ``W-1``
+            always False; all False for padding.
+
+    For the vertical direction the analysed image is the transpose of the silhouette: ``start/end/rep``
+    are columns of the original image and ``line[k, j]`` is pixel ``(j, rep)`` of the original.
+    (The released code stores it flipped, ``line[k, j] = G[W-1-j, rep]``; readers of the golden files flip.)
+    """
+
+    n: Tensor
+    start: Tensor
+    end: Tensor
+    rep: Tensor
+    height: Tensor
+    line: Tensor

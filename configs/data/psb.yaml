@@ -1,0 +1,10 @@
+# Labelled Princeton Segmentation Benchmark, all 19 categories (research-only data, read in place).
+source: psb
+categories: null
+psb_root: null            # null = $BISHTORCH_PSB or ../shared/data/psb_labeled (folder or .tar.xz)
+verify_checksums: true
+surfels:
+  method: vertices        # paper section IV: every vertex a surfel, vertex normal, radius 1 cm
+  half_diagonal_m: 0.15   # PSB units are arbitrary: scale to a 30 cm bounding-box diagonal
+  radius_m: 0.01
+  radius_rule: fixed

@@ -1,0 +1,8 @@
+# Labelled PSB as 3,000 area-weighted surface samples per model (the golden vectors' inputs).
+defaults:
+  - psb
+  - _self_
+surfels:
+  method: sample
+  num_points: 3000
+  radius_rule: knn

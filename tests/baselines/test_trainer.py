@@ -1,0 +1,245 @@
+"""Trainer: loss falls, checkpoints reload, resume == uninterrupted, transfer, the CLI end to end."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.pointnet import cli
+from baselines.pointnet.data import ObjectCloudSource
+from baselines.pointnet.model import PointNetCfg, PointNetSeg
+from baselines.pointnet.trainer import Predictions, TrainCfg, Trainer, fold_metrics
+from baselines.pointnet.transfer import TransferCfg, load_modelnet40, load_trunk, pretrain
+from tests.baselines import ToyDataset
+
+TINY = PointNetCfg(width=0.125)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)  # the CI box is shared: one thread is faster than two contended ones
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def toy():
+    return ToyDataset(per_category=6, num_points=200)
+
+
+def _cfg(**kw) -> TrainCfg:
+    base = dict(
+        task="cls",
+        epochs=2,
+        batch_size=4,
+        num_points=64,
+        val_fraction=0.2,
+        device="cpu",
+        progress=False,
+        plot=False,
+        eval_batch_size=8,
+    )
+    base.update(kw)
+    return TrainCfg(**base)
+
+
+def _same_state(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+
+
+@pytest.mark.parametrize("task", ["cls", "seg"])
+def test_loss_falls_on_tiny_overfit_set(toy, task):
+    fold = toy.folds(3, 0)[0]
+    tr = Trainer(
+        toy,
+        fold,
+        _cfg(task=task, augment="none"),
+        PointNetCfg(width=0.125, dropout_cls=0, dropout_seg=0),
+        task=task,
+    )
+    batch = next(iter(torch.utils.data.DataLoader(tr.train_set, batch_size=4)))
+    tr.model.train()
+    losses = []
+    for _ in range(12):
+        tr.opt.zero_grad()
+        loss, _, _ = tr.loss(batch)
+        loss.backward()
+        tr.opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.7 * losses[0], losses
+
+
+def test_validation_split_inside_training_fold(toy):
+    fold = toy.folds(3, 0)[1]
+    tr = Trainer(toy, fold, _cfg(), TINY)
+    assert set(tr.fit_idx) | set(tr.val_idx) == set(fold.train)
+    assert not set(tr.val_idx) & set(fold.test) and len(tr.val_idx) > 0
+
+
+def test_checkpoint_reloads_to_same_outputs(toy, tmp_path):
+    fold = toy.folds(3, 0)[0]
+    cfg = _cfg(epochs=1, checkpoint_dir=str(tmp_path))
+    tr = Trainer(toy, fold, cfg, TINY)
+    tr.fit()
+    a = tr.predict(fold.test)
+    x = torch.rand(3, 64, 3)
+    ya = tr.net.eval()(x).logits
+    again = Trainer(toy, fold, _cfg(epochs=1, checkpoint_dir=str(tmp_path), seed=5), TINY)  # other init
+    again.load_best()
+    torch.testing.assert_close(again.net.eval()(x).logits, ya)
+    np.testing.assert_array_equal(again.predict(fold.test).cat_pred, a.cat_pred)
+    assert (tmp_path / "log.csv").read_text().count("\n") == 2
+
+
+@pytest.mark.parametrize("task", ["cls", "seg"])
+def test_resume_equals_uninterrupted(toy, tmp_path, monkeypatch, task):
+    fold = toy.folds(3, 0)[0]
+    ref = Trainer(toy, fold, _cfg(task=task, epochs=3, checkpoint_dir=str(tmp_path / "ref")), TINY, task=task)
+    ref_fit = ref.fit()
+
+    crashed = Trainer(
+        toy, fold, _cfg(task=task, epochs=3, checkpoint_dir=str(tmp_path / "run")), TINY, task=task
+    )
+    real = Trainer._train_epoch
+
+    def crash_in_epoch_2(self, epoch, step0):
+        if epoch == 1:
+            raise KeyboardInterrupt("simulated interruption")
+        return real(self, epoch, step0)
+
+    monkeypatch.setattr(Trainer, "_train_epoch", crash_in_epoch_2)
+    with pytest.raises(KeyboardInterrupt):
+        crashed.fit()
+    monkeypatch.setattr(Trainer, "_train_epoch", real)
+    resumed = Trainer(
+        toy, fold, _cfg(task=task, epochs=3, checkpoint_dir=str(tmp_path / "run")), TINY, task=task
+    )
+    res = resumed.fit()
+    assert res.best_epoch == ref_fit.best_epoch
+    strip = [{k: v for k, v in r.items() if k != "seconds"} for r in res.rows]
+    assert strip == [{k: v for k, v in r.items() if k != "seconds"} for r in ref_fit.rows]
+    _same_state(resumed.net.state_dict(), ref.net.state_dict())
+    last_ref = torch.load(tmp_path / "ref" / "last.pt", weights_only=False)
+    last_run = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    _same_state(last_run["model"], last_ref["model"])
+
+
+def test_changed_settings_do_not_resume(toy, tmp_path):
+    fold = toy.folds(3, 0)[0]
+    Trainer(toy, fold, _cfg(epochs=1, checkpoint_dir=str(tmp_path)), TINY).fit()
+    res = Trainer(toy, fold, _cfg(epochs=1, lr=0.01, checkpoint_dir=str(tmp_path)), TINY).fit()
+    assert res.epochs_run == 1 and res.rows[0]["lr"] == 0.01
+
+
+def test_seg_predictions_restricted_to_category(toy):
+    fold = toy.folds(3, 0)[0]
+    tr = Trainer(toy, fold, _cfg(task="seg", epochs=1, eval_points=50), TINY, task="seg")
+    tr.fit()
+    p = tr.predict(fold.test)
+    space = tr.space
+    for c, lab, gt in zip(p.cat_true, p.labels_pred, p.labels_true, strict=True):
+        assert set(lab.tolist()) <= set(space.category_parts(int(c))) and lab.shape == gt.shape == (200,)
+    m = fold_metrics(space, seg=p)
+    assert 0 <= m["seg_acc"] <= 100 and m["seg_n_objects"] == len(fold.test)
+
+
+def test_fold_metrics_uses_classifier_for_seg_accuracy(toy):
+    space = ObjectCloudSource(toy).space
+    cls = Predictions(np.array([3, 9]), np.array([0, 1]), np.array([0, 0]), [], [])
+    seg = Predictions(
+        np.array([9, 3]),
+        np.array([1, 0]),
+        np.array([1, 0]),
+        [np.array([2, 3]), np.array([0, 1])],
+        [np.array([2, 2]), np.array([0, 0])],
+    )
+    m = fold_metrics(space, cls, seg)
+    assert m["cat_acc"] == 50.0 and m["seg_acc"] == 50.0 and m["seg_n_objects"] == 1  # only cloud 3 counts
+    assert m["seg_acc_all_objects"] == 50.0 and m["confusion"] == [[1, 0], [1, 0]]
+
+
+def test_transfer_copies_encoder_and_reinitialises_heads(toy, tmp_path):
+    src = ObjectCloudSource(ToyDataset(per_category=4, num_points=100, seed=7), name="toy-source")
+    state = pretrain(
+        src,
+        TransferCfg(source="procedural", epochs=1, val_fraction=0.25),
+        _cfg(),
+        TINY,
+        "seg",
+        tmp_path / "pre",
+    )
+    seg = PointNetSeg(5, 2, TINY)
+    before = {k: v.clone() for k, v in seg.state_dict().items()}
+    n = load_trunk(seg, state)
+    after = seg.state_dict()
+    enc = [k for k in after if k.startswith("encoder.")]
+    assert n == len(enc) > 0
+    assert all(torch.equal(after[k], state[k]) for k in enc)
+    assert all(torch.equal(after[k], before[k]) for k in after if not k.startswith("encoder."))
+    with pytest.raises(ValueError, match="no pre-trained tensor"):
+        load_trunk(PointNetSeg(5, 2, PointNetCfg(width=0.25)), state)
+
+
+def test_modelnet40_needs_h5py(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "h5py", None)  # as if not installed
+    with pytest.raises(ImportError, match="h5py"):
+        load_modelnet40(tmp_path)
+
+
+def test_cli_tiny_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = [
+        "trainer=tiny",
+        "model=tiny",
+        "repetitions=1",
+        "folds=2",
+        "data.categories=[cup,hammer]",
+        "data.per_category=3",
+        "trainer.num_points=128",
+        "trainer.eval_points=128",
+        f"out_dir={out}",
+    ]
+    assert cli.main(args) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["method"] == "PointNet" and len(res["folds"]) == 2 and res["config"]["trainer"]["epochs"] == 2
+    m = res["folds"][0]["metrics"]
+    assert {"cat_acc", "seg_acc", "instance_miou", "class_miou", "confusion"} <= set(m)
+    assert 0 <= res["summary"]["cat_acc"]["mean"] <= 100 and res["versions"]["torch"] == torch.__version__
+    assert (out / "rep00" / "fold0" / "seg" / "curves.png").is_file()
+    assert (out / "rep00" / "fold1" / "cls" / "log.csv").is_file()
+    stamp = (out / "rep00" / "fold1" / "metrics.json").stat().st_mtime_ns
+    assert cli.main(args) == 0  # finished folds are not run again
+    assert (out / "rep00" / "fold1" / "metrics.json").stat().st_mtime_ns == stamp
+    assert json.loads((out / "results.json").read_text())["summary"] == res["summary"]
+    assert cli.main(args + ["+trainer.nope=1"]) == 2
+    assert "trainer: unknown key(s) ['nope']" in capsys.readouterr().err
+
+
+def test_cli_transfer_tiny(tmp_path):
+    out = tmp_path / "tl"
+    args = [
+        "trainer=tiny",
+        "model=tiny",
+        "repetitions=1",
+        "folds=2",
+        "data.categories=[cup,hammer]",
+        "data.per_category=3",
+        "trainer.num_points=64",
+        "trainer.eval_points=64",
+        "trainer.task=cls",
+        "trainer.plot=false",
+        "transfer.source=procedural",
+        "transfer.per_category=2",
+        "transfer.epochs=1",
+        f"out_dir={out}",
+    ]
+    assert cli.main(args) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["method"] == "PointNet-TL"
+    assert res["pretrain_source"]["cls"].startswith("procedural:seed=10000,")  # data seed 0 + offset 10,000
+    assert (out / "pretrain" / "cls" / "best.pt").is_file() and "seg_acc" not in res["folds"][0]["metrics"]

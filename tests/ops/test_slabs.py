@@ -1,0 +1,202 @@
+"""Tests of slab cutting (spec section 5, invariants 6-9; fidelity quirks pinned)."""
+
+import numpy as np
+import pytest
+import torch
+
+from bishtorch._reference.slabs import cut_slabs_naive
+from bishtorch.ops.slabs import cut_slabs, cut_slabs_hv
+
+
+def ellipse(H: int, W: int, cy: float, cx: float, ry: float, rx: float) -> np.ndarray:
+    y, x = np.mgrid[:H, :W]
+    return ((y - cy) / ry) ** 2 + ((x - cx) / rx) ** 2 <= 1.0
+
+
+def blob_image(rng: np.random.Generator, H: int = 256, W: int = 256) -> np.ndarray:
+    """A render-like silhouette: union of ellipses and bars, minus elliptic holes, sometimes two
+    components stacked with a gap, sometimes ragged edges. Keeps a margin of ``H/16`` pixels."""
+    m = np.zeros((H, W), dtype=bool)
+    cy, cx = H / 2, W / 2
+    for _ in range(rng.integers(1, 4)):
+        m |= ellipse(H, W, cy + rng.uniform(-H / 6, H / 6), cx + rng.uniform(-W / 6, W / 6),
+                     rng.uniform(H / 12, H / 3.5), rng.uniform(W / 12, W / 3.5))
+    if rng.random() < 0.5:  # a bar (leg, handle)
+        y0, x0 = int(rng.uniform(H / 8, H / 2)), int(rng.uniform(W / 8, 3 * W / 4))
+        m[y0:y0 + int(rng.uniform(H / 8, H / 3)), x0:x0 + int(rng.uniform(2, W / 10))] = True
+    for _ in range(rng.integers(0, 3)):  # holes
+        m &= ~ellipse(H, W, cy + rng.uniform(-H / 8, H / 8), cx + rng.uniform(-W / 8, W / 8),
+                      rng.uniform(2, H / 12), rng.uniform(2, W / 12))
+    if rng.random() < 0.25:  # empty band: two components stacked
+        y = int(rng.uniform(H / 3, 2 * H / 3))
+        m[y:y + rng.integers(1, 6)] = False
+    if rng.random() < 0.3:  # ragged boundary
+        m ^= (rng.random((H, W)) < 0.02) & ellipse(H, W, cy, cx, H / 3, W / 3)
+    g = H // 16
+    m[:g], m[-g:], m[:, :g], m[:, -g:] = False, False, False, False
+    return m
+
+
+def fuzz_image(rng: np.random.Generator, H: int = 40, W: int = 36) -> np.ndarray:
+    """Adversarial silhouette: stacked 1-3 row bars with 0-3 empty rows between, dots and noise
+    (exercises absent-key zeros, clamped neighbours and merges into merged nodes)."""
+    m = np.zeros((H, W), dtype=bool)
+    y = int(rng.integers(0, 4))
+    while y < H:
+        h = int(rng.integers(1, 4))
+        if rng.random() < 0.3:
+            m[y:y + h] = rng.random((min(h, H - y), W)) < 0.3
+        else:
+            s, e = sorted(rng.integers(0, W, 2))
+            m[y:y + h, s:e + 1] = True
+        y += h + int(rng.integers(0, 4))
+    return m
+
+
+def blob_batch(n: int, H: int = 256, W: int = 256, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.stack([blob_image(rng, H, W) for _ in range(n)])
+
+
+def as_list(s, i=None) -> list[tuple[int, int, int]]:
+    pick = (lambda x: x) if i is None else (lambda x: x[i])
+    n = int(pick(s.n))
+    return list(zip(pick(s.start)[:n].tolist(), pick(s.end)[:n].tolist(), pick(s.rep)[:n].tolist(),
+                    strict=True))
+
+
+def rect(H, W, rows, cols):
+    m = np.zeros((H, W), dtype=bool)
+    m[rows[0]:rows[1], cols[0]:cols[1]] = True
+    return m
+
+
+class TestCutSlabs:
+    def test_smoke(self, device):
+        sil = torch.from_numpy(blob_batch(2, 64, 64)).to(device)
+        s = cut_slabs(sil, 5)
+        assert s.n.shape == (2,) and s.start.shape == (2, 5) and s.line.shape == (2, 5, 64)
+        assert s.n.device.type == device.type and s.start.dtype == torch.int64 and s.line.dtype == torch.bool
+
+    def test_cardinality_leading_dims(self):
+        sil = blob_batch(6, 48, 40).reshape(2, 3, 48, 40)
+        h, v = cut_slabs_hv(sil, 4)
+        assert h.start.shape == (2, 3, 4) and v.line.shape == (2, 3, 4, 48) and h.n.shape == (2, 3)
+
+    def test_exception(self):
+        with pytest.raises(ValueError):
+            cut_slabs(np.zeros((8, 8), dtype=bool), 5, mode="nope")
+
+    @pytest.mark.parametrize("K", [2, 5, 10])
+    def test_matches_reference(self, K):
+        sil = blob_batch(6, 40, 36, seed=K)
+        s = cut_slabs(sil, K)
+        for i in range(len(sil)):
+            assert as_list(s, i) == cut_slabs_naive(sil[i], K)
+
+    @pytest.mark.parametrize("K", [1, 3, 5, 10])
+    def test_matches_reference_fuzz(self, K):
+        rng = np.random.default_rng(100 + K)
+        sil = np.stack([fuzz_image(rng) for _ in range(12)])
+        s = cut_slabs(sil, K)
+        for i in range(len(sil)):
+            assert as_list(s, i) == cut_slabs_naive(sil[i], K)
+
+    def test_batch_equals_loop(self):
+        sil = blob_batch(5, 64, 64, seed=3)
+        s = cut_slabs(sil, 5)
+        for i in range(len(sil)):
+            one = cut_slabs(sil[i], 5)
+            for a, b in zip(s, one, strict=True):
+                assert (a[i] == b).all()
+
+    @pytest.mark.parametrize("mode", ["fidelity", "clean"])
+    def test_slabs_disjoint_ordered(self, mode):  # invariant 6
+        sil = blob_batch(8, 96, 96, seed=4)
+        for K in (5, 10):
+            s = cut_slabs(sil, K, mode)
+            for i in range(len(sil)):
+                rows = np.flatnonzero(sil[i, :, 1:-1].any(1))
+                sl = as_list(s, i)
+                assert len(sl) <= K
+                for (_, e0, _), (s1, _, _) in zip(sl, sl[1:], strict=False):
+                    assert e0 < s1
+                assert (s.start[i, len(sl):] == -1).all() and not s.line[i, len(sl):].any()
+                for st, e, r in sl:
+                    assert rows[0] <= st <= r <= e <= rows[-1] and sil[i, r, 1:-1].any()
+                if mode == "clean" and len(rows):  # clean covers every non-empty row
+                    cover = np.zeros(96, dtype=bool)
+                    for st, e, _ in sl:
+                        cover[st:e + 1] = True
+                    assert cover[rows].all()
+
+    def test_lines_are_rep_rows(self):
+        sil = blob_batch(3, 64, 64, seed=5)
+        h, v = cut_slabs_hv(sil, 5)
+        for i in range(3):
+            for k in range(int(h.n[i])):
+                exp = sil[i, int(h.rep[i, k])].copy()
+                exp[0] = exp[-1] = False
+                assert (h.line[i, k].numpy() == exp).all()
+            for k in range(int(v.n[i])):
+                exp = sil[i, :, int(v.rep[i, k])].copy()
+                exp[0] = exp[-1] = False
+                assert (v.line[i, k].numpy() == exp).all()
+            assert (h.height[i, :int(h.n[i])] == h.end[i, :int(h.n[i])] - h.start[i, :int(h.n[i])] + 1).all()
+
+    def test_stacked_rectangles_boundary(self):  # invariant 7 (regression, checked on an example)
+        m = rect(128, 128, (20, 60), (40, 80)) | rect(128, 128, (60, 100), (20, 100))
+        for K in (2, 5):
+            starts = [st for st, _, _ in as_list(cut_slabs(m, K))]
+            assert 60 in starts
+
+    def test_hole_starts_slab(self):  # invariant 8 (regression, checked on an example)
+        m = rect(128, 128, (20, 110), (30, 100))
+        m[60:80, 55:75] = False
+        starts = [st for st, _, _ in as_list(cut_slabs(m, 5))]
+        assert 60 in starts
+
+    def test_shift_and_flip_invariance(self):  # invariant 9
+        sil = blob_batch(4, 96, 96, seed=6)  # margin 6 px
+        s = [as_list(cut_slabs(x, 5)) for x in sil]
+        for i, x in enumerate(sil):
+            assert as_list(cut_slabs(np.roll(x, 4, 1), 5)) == s[i]
+            assert as_list(cut_slabs(x[:, ::-1].copy(), 5)) == s[i]
+            shifted = [(a + 3, b + 3, c + 3) for a, b, c in s[i]]
+            assert as_list(cut_slabs(np.roll(x, 3, 0), 5)) == shifted
+
+    def test_fidelity_quirks(self):
+        # a rectangle of rows 22..72 (golden syn_rect0): the last node merges into itself in the
+        # post-merge and rows 69..72 leave every slab
+        assert as_list(cut_slabs(rect(256, 256, (22, 73), (30, 90)), 5)) == [(22, 68, 45)]
+        # at most 8 rows: zero slabs; a 1-row shape has no node at all
+        assert int(cut_slabs(rect(64, 64, (10, 18), (5, 50)), 5).n) == 0
+        assert int(cut_slabs(rect(64, 64, (10, 11), (5, 50)), 5).n) == 0
+        assert int(cut_slabs(np.zeros((64, 64), dtype=bool), 5).n) == 0
+
+    def test_clean_mode_keeps_something(self):
+        for m in (rect(64, 64, (10, 18), (5, 50)), rect(64, 64, (10, 11), (5, 50))):
+            s = cut_slabs(m, 5, mode="clean")
+            assert int(s.n) == 1
+        assert as_list(cut_slabs(rect(256, 256, (22, 73), (30, 90)), 5, mode="clean"))[0][:2] == (22, 72)
+
+    def test_device_roundtrip(self, device):
+        sil = blob_batch(2, 64, 64, seed=7)
+        a = cut_slabs(torch.from_numpy(sil).to(device), 5)
+        b = cut_slabs(sil, 5)
+        assert all((x.cpu() == y).all() for x, y in zip(a, b, strict=True))
+
+
+def test_numpy_features_equal_torch():
+    """The CPU (numpy) feature pass of ``cut_slabs`` equals the torch pass used on other devices."""
+    from bishtorch.ops.hausdorff import RowFeatures, feature_distance, row_features
+    from bishtorch.ops.slabs import _features_consec_np
+
+    sil = blob_batch(3, 64, 64, seed=11)
+    sil[0, 20:23] = False  # empty rows
+    fg, bg, dt_fg, dt_bg, consec = _features_consec_np(sil)
+    f = row_features(torch.from_numpy(sil))
+    d = feature_distance(RowFeatures(*(x[:, 1:] for x in f)), RowFeatures(*(x[:, :-1] for x in f)))
+    assert (fg == f.fg.numpy()).all() and (bg == f.bg.numpy()).all()
+    assert (dt_fg == f.dt_fg.numpy()).all() and (dt_bg == f.dt_bg.numpy()).all()
+    assert (consec[:, 1:] == d.numpy()).all()

@@ -1,0 +1,120 @@
+"""BiSH-PA segmenter end to end on tiny procedural data (CPU, small images)."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from bishtorch.data.procedural import make_object
+from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
+from bishtorch.pipeline.bank import BankCfg, BankMismatchError, ImageBank
+from bishtorch.pipeline.render import RenderCfg
+from bishtorch.pipeline.segmenter import BishCfg, BishSegmenter, SegmenterCfg
+from bishtorch.pipeline.views import ViewsCfg
+
+SURFELS = SurfelCfg(method="sample", num_points=600, half_diagonal_m=None, radius_rule="knn")
+
+
+def tiny_cfg(**bish) -> SegmenterCfg:
+    return SegmenterCfg(ViewsCfg(), RenderCfg(image_size=96), BankCfg(), BishCfg(**bish))
+
+
+@pytest.fixture(scope="module")
+def clouds():
+    return [mesh_to_surfels(make_object(cat, seed, f"{cat}_{seed}"), SURFELS)
+            for cat in ("cup", "hammer") for seed in range(3)]
+
+
+@pytest.fixture(scope="module")
+def segmenter(clouds):
+    bank_clouds = [c for c in clouds if not c.name.endswith("_0")]
+    return BishSegmenter.build(bank_clouds, tiny_cfg())
+
+
+def test_predict_smoke(segmenter, clouds):
+    test = [c for c in clouds if c.name.endswith("_0")]
+    preds = segmenter.predict(test)
+    assert [p.category for p in preds] == ["cup", "hammer"]
+    for p, c in zip(preds, test, strict=True):
+        assert p.labels.shape == (len(c),) and p.scores.shape == (2,)
+        L = len(segmenter.bank.label_names[p.category])
+        assert int(p.labels.min()) >= -1 and int(p.labels.max()) < L
+        assert (p.labels == c.labels).float().mean() > 0.7
+        assert ((p.matches >= 0) == (p.match_dist < 2**40)).all()
+
+
+def test_batch_equals_loop(segmenter, clouds):
+    test = [c for c in clouds if c.name.endswith("_0")]
+    batch = segmenter.predict(test)
+    for p, c in zip(batch, test, strict=True):
+        (q,) = segmenter.predict(c)
+        assert q.category == p.category
+        torch.testing.assert_close(q.scores, p.scores)
+        assert torch.equal(q.labels, p.labels) and torch.equal(q.matches, p.matches)
+
+
+def test_self_segmentation_clean(clouds):
+    """Spec invariant 19: the test cloud as its own dataset, same K, clean mode: visible points ~all right."""
+    cloud = clouds[0]
+    cfg = dataclasses.replace(tiny_cfg(mode="clean", k_test=5), bank=BankCfg(mode="clean"))
+    seg = BishSegmenter.build([cloud], cfg)
+    test = seg.render_test([cloud])
+    pred = seg.segment_views(cloud, test, 0, 0)
+    assert (pred.match_dist == 0).all()                       # every view matches itself exactly
+    seen = torch.zeros(len(cloud), dtype=torch.bool)
+    seen[test.index[test.index >= 0]] = True
+    acc = (pred.labels_voted[seen] == cloud.labels[seen]).float().mean()
+    assert acc > 0.97
+
+
+@pytest.mark.parametrize("variant, mode", [("released", "fidelity"), ("symmetric", "clean")])
+def test_categorization_variants(segmenter, clouds, variant, mode):
+    seg = BishSegmenter(segmenter.bank, tiny_cfg(categorize=variant, mode=mode))
+    assert seg.categorize([clouds[0], clouds[3]]) == ["cup", "hammer"]
+
+
+def test_graphcut_fusion(segmenter, clouds):
+    seg = BishSegmenter(segmenter.bank, tiny_cfg(fusion="graphcut"))
+    p = seg.segment(clouds[0], "cup")
+    assert (p.labels == clouds[0].labels).float().mean() > 0.7
+
+
+def test_view_subset(segmenter, clouds):
+    mask = torch.zeros(40, dtype=torch.bool)
+    mask[16:24] = True                                        # the equator only
+    p = segmenter.segment(clouds[0], "cup", views=mask)
+    assert (p.matches[~mask] == -1).all() and (p.matches[mask] >= 0).all()
+    with pytest.raises(ValueError, match="no virtual view"):
+        segmenter.segment(clouds[0], "cup", views=torch.zeros(40, dtype=torch.bool))
+
+
+def test_bad_input(segmenter, clouds):
+    c = clouds[0]
+    with pytest.raises(KeyError, match="'jug' not in the bank"):
+        segmenter.segment(c, "jug")
+    few = dataclasses.replace(c, points=c.points[:5], normals=c.normals[:5], radii=c.radii[:5], labels=c.labels[:5])
+    with pytest.raises(ValueError, match="5 points"):
+        segmenter.predict(few)
+    bad = dataclasses.replace(c, points=c.points.clone())
+    bad.points[3, 1] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        segmenter.predict(bad)
+
+
+def test_bank_save_load(segmenter, clouds, tmp_path):
+    path = segmenter.save(tmp_path / "bank.pt")
+    cfg = tiny_cfg()
+    bank_clouds = [c for c in clouds if not c.name.endswith("_0")]
+    loaded = ImageBank.load(path, cfg.views, cfg.render, cfg.bank, bank_clouds)
+    assert loaded.object_names == segmenter.bank.object_names and loaded.prototypes == segmenter.bank.prototypes
+    assert torch.equal(loaded.labels, segmenter.bank.labels)
+    for a, b in zip(loaded.slabs_h, segmenter.bank.slabs_h, strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(BankMismatchError, match="render.image_size=96, requested render.image_size=128"):
+        ImageBank.load(path, cfg.views, RenderCfg(image_size=128), cfg.bank)
+    with pytest.raises(BankMismatchError, match="differs"):
+        ImageBank.load(path, clouds=[dataclasses.replace(bank_clouds[0], points=bank_clouds[0].points + 1e-3)]
+                       + bank_clouds[1:])
+    (tmp_path / "junk.pt").write_bytes(b"not a bank")
+    with pytest.raises(BankMismatchError, match="not a readable image bank"):
+        ImageBank.load(tmp_path / "junk.pt")
