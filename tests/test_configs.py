@@ -6,8 +6,12 @@ from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.config.schema import DemoCfg
+from bishtorch.scene.camera import CameraCfg
+from bishtorch.scene.scan_path import ScanPathCfg
 
 SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg}
+# Groups not (yet) used by a primary config compose on their own into their settings dataclass.
+GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg}
 
 
 def primaries() -> list[str]:
@@ -31,7 +35,11 @@ def test_primary_composes(name):
 @pytest.mark.parametrize("group, option", group_options())
 def test_group_option_composes(group, option):
     users = [p for p in primaries() if group in compose(p)]
-    assert users, f"configs/{group}/{option}.yaml is used by no primary config"
+    if not users:
+        assert group in GROUP_SCHEMAS, f"configs/{group}/{option}.yaml is used by no primary config and has no schema"
+        node = compose(f"{group}/{option}")[group]  # a group file composed alone sits under its group key
+        assert isinstance(build(GROUP_SCHEMAS[group], node), GROUP_SCHEMAS[group])
+        return
     for primary in users:
         cfg = build(SCHEMAS[primary], compose(primary, [f"{group}={option}"]))
         assert getattr(cfg, group) is not None

@@ -120,6 +120,8 @@ def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category:
 
 
 def main(argv: list[str]) -> int:
+    from hydra.errors import HydraException
+
     from bishtorch.cli.hydra_compose import compose
 
     if any(a in ("-h", "--help") for a in argv):
@@ -128,7 +130,7 @@ def main(argv: list[str]) -> int:
     try:
         cfg = build(DemoCfg, compose("demo", argv))
         summary = run(cfg)
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, FileNotFoundError, HydraException) as e:
         print(f"bishtorch demo: {e}", file=sys.stderr)
         return 2
     acc = summary["point_accuracy"]

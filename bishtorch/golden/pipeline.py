@@ -6,11 +6,8 @@ fidelity mode, first in name order in clean mode), back-tracking, transfer, P / 
 ``matched_order``, arg-max, 1-NN fill (compared with ``labels_voted``) and one smoothing sweep (compared with
 ``labels_final``). A case agrees when ``labels_voted`` and ``labels_final`` are identical.
 
-Each stage uses the project's kernel when it is importable (``ops.slabs.cut_slabs_hv``,
-``ops.image_distance.image_distance``, ``ops.slab_dp.slab_dp_backtrack``) and otherwise a stand-in: the stored
-``D_full`` for the distances, the private DP fallback of :mod:`bishtorch.golden.transfer` for back-tracking.
-Which one ran is listed in the result details. Without a slab cutter, the stored ``transferred`` and ``w``
-feed the votes (only votes, arg-max, fill and smoothing are then checked).
+Transfer, votes and fusion run through :mod:`bishtorch.pipeline.transfer`, the very functions the segmenter
+uses, so this check pins the segmenter's code path, not a copy of it.
 """
 
 from pathlib import Path
@@ -19,11 +16,11 @@ import numpy as np
 import torch
 
 from bishtorch.golden.common import GoldenSetResult
-from bishtorch.golden.transfer import _try, backtrack_pairs
-from bishtorch.ops.confidence import confidence_weights
+from bishtorch.ops.image_distance import image_distance
+from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.ops.smoothing import smooth_labels
-from bishtorch.ops.transfer import pixel_map, transfer_labels
 from bishtorch.ops.votes import vote_labels
+from bishtorch.pipeline.transfer import fuse, transfer_and_vote
 from bishtorch.structures import Slabs
 
 
@@ -39,60 +36,35 @@ def _select(s: Slabs, idx: torch.Tensor) -> Slabs:
 
 
 def run_cloud(d, mode: str = "fidelity", device="cpu", source: str = "chain") -> dict:
-    """Run the chain on one cloud's arrays; returns the outputs and which stages used stand-ins.
+    """Run the chain on one cloud's arrays.
 
-    ``source="stored"`` skips slabs, retrieval and transfer and feeds the stored ``transferred`` / ``w`` to the
-    votes (checks votes, arg-max, 1-NN fill and smoothing alone).
+    ``source="chain"``: our slabs, distances, retrieval, then :func:`~bishtorch.pipeline.transfer.transfer_and_vote`
+    and :func:`~bishtorch.pipeline.transfer.fuse` (the functions the segmenter runs). ``source="stored"``: votes,
+    arg-max, 1-NN fill and smoothing from the stored ``transferred`` / ``w`` alone.
     """
-    notes = []
     index = torch.as_tensor(d["test_index"], device=device).long()
     data_lab = torch.as_tensor(d["data_lab"], device=device).long()
     pts = torch.as_tensor(d["points"], device=device)
     L = len(d["label_names"])
     order = torch.as_tensor(d["matched_order"], device=device).long()
-    cut = _try("bishtorch.ops.slabs", "cut_slabs_hv")
-    imdist = _try("bishtorch.ops.image_distance", "image_distance")
-    btk = _try("bishtorch.ops.slab_dp", "slab_dp_backtrack")
-    out = {}
-    if cut is None or source == "stored":
-        notes.append("votes from the stored transferred / w" + (" (no slab cutter)" if cut is None else ""))
+    if source == "stored":
         labels_t = torch.as_tensor(d["transferred"], device=device).long()
         w = torch.as_tensor(d["w"], device=device)
+        lab, votes, voted = vote_labels(pts, index, labels_t, w, L, order, mode)
+        fin = smooth_labels(pts, lab, votes.votes, voted, L, mode)
+        return {"labels_voted": lab, "labels_final": fin, "notes": ["votes from the stored transferred / w"]}
+    th, tv = cut_slabs_hv(index >= 0, 10, mode)
+    dh, dv = cut_slabs_hv(data_lab >= 0, 5, mode)
+    D = image_distance(th, tv, dh, dv, mode).D
+    if mode == "fidelity":
+        rank = torch.as_tensor(d["data_readdir_rank"], device=device)
     else:
-        tsil, dsil = index >= 0, data_lab >= 0
-        th, tv = cut(tsil, 10, mode)
-        dh, dv = cut(dsil, 5, mode)
-        if imdist is not None:
-            dist = imdist(th, tv, dh, dv, mode)
-            D, D_h, D_v = dist.D, dist.D_h, dist.D_v
-            out["D"] = D
-        else:
-            notes.append("no image_distance: retrieval from the stored D_full")
-            D = torch.as_tensor(d["D_full"], device=device)
-            D_h = D_v = None
-        rank = torch.as_tensor(d["data_readdir_rank"], device=device) if mode == "fidelity" else None
-        if mode != "fidelity":
-            rank = torch.as_tensor(np.argsort(np.argsort(d["data_names"], kind="stable")), device=device)
-        match = retrieve(D, rank)
-        out["match"] = match
-        mh, mv = _select(dh, match), _select(dv, match)
-        if btk is None:
-            notes.append("no slab_dp: private DP fallback")
-        ph, cost_h = backtrack_pairs(th, mh, btk)
-        pv, cost_v = backtrack_pairs(tv, mv, btk)
-        if D_h is not None:
-            ar = torch.arange(index.shape[0], device=device)
-            cost_h, cost_v = D_h[ar, match], D_v[ar, match]
-        H, W = index.shape[1:]
-        pm = pixel_map(th, tv, mh, mv, ph, pv, H, W)
-        labels_t = transfer_labels(tsil, data_lab[match], pm, mode)
-        conf = confidence_weights(th, tv, mh, mv, ph, pv, cost_h, cost_v, mode)
-        w = conf.w
-        out.update(transferred=labels_t, P=conf.P, w=w)
-    lab, votes, voted = vote_labels(pts, index, labels_t, w, L, order, mode)
-    fin = smooth_labels(pts, lab, votes.votes, voted, L, mode)
-    out.update(labels_voted=lab, labels_final=fin, notes=notes)
-    return out
+        rank = torch.as_tensor(np.argsort(np.argsort(d["data_names"], kind="stable")), device=device)
+    match = retrieve(D, rank)
+    res = transfer_and_vote(pts, index, th, tv, _select(dh, match), _select(dv, match), data_lab[match], L, mode,
+                            order)
+    return {"D": D, "match": match, "transferred": res.transferred, "P": res.P, "w": res.w,
+            "labels_voted": res.labels_voted, "labels_final": fuse(pts, res, L, "knn", mode), "notes": []}
 
 
 def check_set(set_dir: Path, mode: str = "fidelity", device="cpu", source: str = "chain") -> GoldenSetResult:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.ops.hausdorff import row_distance
 from bishtorch.structures import Slabs
 
 MODES = ("fidelity", "clean")
@@ -38,38 +39,6 @@ class Confidence(NamedTuple):
 
     P: Tensor
     w: Tensor
-
-
-def _row_distance_fallback(a: Tensor, b: Tensor) -> Tensor:
-    """Bi-class 1-D Hausdorff distance of bool rows ``[*, W]`` (spec 4.3); used if ``ops.hausdorff`` is absent."""
-    W = a.shape[-1]
-    x = torch.arange(W, device=a.device)
-    big = 4 * W
-
-    def dt(m):
-        left = torch.where(m, x, -big).cummax(-1).values
-        right = torch.where(m, x, 2 * big).flip(-1).cummin(-1).values.flip(-1)
-        return torch.minimum(x - left, right - x)
-
-    def bgc(m):
-        first = torch.where(m, x, big).amin(-1, keepdim=True)
-        last = torch.where(m, x, -big).amax(-1, keepdim=True)
-        return ~m & (x >= first - 1) & (x <= last + 1)
-
-    def h(m, d):
-        return torch.where(m, d, -1).amax(-1)
-
-    ab, bb = bgc(a), bgc(b)
-    return torch.stack([h(a, dt(b)), h(b, dt(a)), h(ab, dt(bb)), h(bb, dt(ab))]).amax(0)
-
-
-def row_distance(a: Tensor, b: Tensor) -> Tensor:
-    """Row distance from ``bishtorch.ops.hausdorff`` when present, else the private fallback."""
-    try:
-        from bishtorch.ops.hausdorff import row_distance as rd
-    except ImportError:
-        rd = _row_distance_fallback
-    return rd(a, b)
 
 
 def slab_cost_matrix(test: Slabs, data: Slabs) -> Tensor:

@@ -11,17 +11,13 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from bishtorch.ops.confidence import confidence_weights
-from bishtorch.ops.graphcut import graphcut_labels
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slab_dp import INF_COST
 from bishtorch.ops.slabs import cut_slabs_hv
-from bishtorch.ops.smoothing import smooth_labels
-from bishtorch.ops.transfer import pixel_map, transfer_labels
-from bishtorch.ops.votes import vote_labels
 from bishtorch.pipeline.bank import BankCfg, ImageBank
-from bishtorch.pipeline.match import argmin_first, category_scores, matched_pairs, select_slabs
+from bishtorch.pipeline.match import argmin_first, category_scores, select_slabs
 from bishtorch.pipeline.render import RenderCfg, render_views
+from bishtorch.pipeline.transfer import fuse, transfer_and_vote, vote_order
 from bishtorch.pipeline.views import ViewsCfg
 from bishtorch.structures import CloudBatch, SurfelCloud
 
@@ -172,22 +168,11 @@ class BishSegmenter:
         T = b * V + vid
         th, tv = select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T)
         mh, mv = select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid])
-        ph, ch = matched_pairs(th, mh)
-        pv, cv = matched_pairs(tv, mv)
-        index = test.index[b, vid]                                      # [v, H, W]
-        H, W = index.shape[1:]
-        pm = pixel_map(th, tv, mh, mv, ph, pv, H, W)
-        transferred = transfer_labels(index >= 0, bank.labels[matches[vid]].long(), pm, cfg.mode)
-        w = confidence_weights(th, tv, mh, mv, ph, pv, ch, cv, cfg.mode).w
-        order = torch.argsort(dist[vid], stable=True)                   # votes in ascending distance
-        pts = cloud.points.to(index.device)
-        lab, votes, voted = vote_labels(pts, index, transferred, w, L, order, cfg.mode)
-        if cfg.fusion == "knn":
-            final = smooth_labels(pts, lab, votes.votes, voted, L, cfg.mode)
-        elif cfg.fusion == "graphcut":
-            final = graphcut_labels(pts, votes.votes[:, :L], k=cfg.graphcut_k, lam=cfg.graphcut_lambda)
-        else:
-            raise ValueError(f"bish.fusion must be 'knn' or 'graphcut', got {cfg.fusion!r}")
+        pts = cloud.points.to(D.device)
+        res = transfer_and_vote(pts, test.index[b, vid], th, tv, mh, mv, bank.labels[matches[vid]], L, cfg.mode,
+                                order=vote_order(dist[vid]))
+        final = fuse(pts, res, L, cfg.fusion, cfg.mode, cfg.graphcut_k, cfg.graphcut_lambda)
+        lab = res.labels_voted
         return Prediction(bank.categories[category], torch.empty(0), final, lab, matches, dist)
 
     # --- public API ------------------------------------------------------------------------------------------

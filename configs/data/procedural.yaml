@@ -10,3 +10,4 @@ surfels:
   half_diagonal_m: null   # procedural meshes are already in metres
   radius_rule: knn        # released code's rule: max(5 mm, half the largest tangential 5-NN distance)
   point_radius_m: 0.005
+cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache

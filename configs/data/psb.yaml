@@ -8,3 +8,4 @@ surfels:
   half_diagonal_m: 0.15   # PSB units are arbitrary: scale to a 30 cm bounding-box diagonal
   radius_m: 0.01
   radius_rule: fixed
+cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache

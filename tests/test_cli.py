@@ -1,0 +1,47 @@
+"""The console entry points end to end on tiny settings (CPU, seconds)."""
+
+import json
+
+import pytest
+
+from bishtorch.cli.main import main
+
+
+def test_help(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in ("demo", "golden-check", "bench", "train"):
+        assert name in out
+
+
+def test_unknown_command(capsys):
+    assert main(["nope"]) == 2
+    assert "unknown command 'nope'" in capsys.readouterr().err
+
+
+def test_demo_tiny(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code = main(["demo", "data.per_category=2", "data.surfels.num_points=600", "render.image_size=96",
+                 f"data.cache_dir={tmp_path / 'cache'}", f"out_dir={out}"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["holdout"] == "cup_0000" and summary["bank_objects"] == 7
+    assert summary["predicted_category"] in summary["dataset"]["categories"]
+    if summary["category_correct"]:
+        assert 0.0 <= summary["point_accuracy"] <= 1.0
+    for name in ("silhouettes.png", "labels.png", "segmentation.png", "cloud.ply", "cloud_predicted.ply"):
+        assert (out / name).stat().st_size > 0
+    assert "point accuracy" in capsys.readouterr().out
+
+
+def test_demo_bad_override(tmp_path, capsys):
+    assert main(["demo", "holdout=nothing_like_it", "data.per_category=1", "data.surfels.num_points=300",
+                 "render.image_size=64", f"data.cache_dir={tmp_path}", f"out_dir={tmp_path / 'o'}"]) == 2
+    assert "holdout: no object named 'nothing_like_it'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["golden-check", "--help"], ["bench", "--help"]])
+def test_subcommand_help(args):
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 0
