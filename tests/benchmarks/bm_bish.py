@@ -13,6 +13,7 @@ Reference: the released C++ matches 40 test views (K_t = 10) against 600 bank im
 
 import argparse
 import os
+import statistics
 import time
 
 import numpy as np
@@ -95,22 +96,58 @@ def bench_rows(sil: np.ndarray, device) -> dict:
             "speedup_dense_vs_naive": per["naive"] / per["dense_pairs"]}
 
 
-def bench_cut(sil: np.ndarray, device) -> dict:
-    """One 256 x 256 image: fast cut (h, K_t), fast h + v, and the naive twin (h, K_t, once)."""
-    img = torch.from_numpy(sil[0]).to(device)
-    h = time_fn(lambda: cut_slabs(img, K_T), device=device, repeats=5)
-    h_cpu = cpu_time(lambda: cut_slabs(img, K_T), repeats=5)
-    hv = time_fn(lambda: cut_slabs_hv(img, K_T), device=device, repeats=5)
-    batch = time_fn(lambda: cut_slabs_hv(torch.from_numpy(sil[:T_TEST]).to(device), K_T), device=device,
-                    warmup=0, repeats=1)
-    naive = _timer_once(lambda: cut_slabs_naive(sil[0], K_T))
-    s = cut_slabs(img, K_T)
-    n = int(s.n)
-    fast = list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True))
-    same = fast == cut_slabs_naive(sil[0], K_T)
-    return {"fast_h_s": h["median_s"], "fast_h_cpu_s": h_cpu, "fast_hv_s": hv["median_s"],
-            "fast_hv_40_views_s": batch["median_s"], "naive_h_s": naive, "speedup_h": naive / h["median_s"],
-            "naive_equals_fast": bool(same)}
+def _per_image(fn, imgs, repeats: int) -> dict:
+    """Median over images of the median wall and process-CPU time of ``fn(img)`` over ``repeats``."""
+    wall, cpu = [], []
+    for img in imgs:
+        fn(img)
+        w, c = [], []
+        for _ in range(repeats):
+            t, p = time.perf_counter(), time.process_time()
+            fn(img)
+            w.append(time.perf_counter() - t)
+            c.append(time.process_time() - p)
+        wall.append(statistics.median(w))
+        cpu.append(statistics.median(c))
+    return {"median_s": statistics.median(wall), "median_cpu_s": statistics.median(cpu),
+            "max_s": max(wall), "images": len(imgs)}
+
+
+def bench_cut(sil: np.ndarray, device, n_images: int = 20, repeats: int = 5, naive_images: int = 2) -> dict:
+    """Slab cutting (K_t), fast path vs the naive twin ``cut_slabs_naive``.
+
+    Per image: median over ``n_images`` images of the median over ``repeats`` calls, horizontal
+    only (``h``) and both directions (``hv``). 40 views: ``cut_slabs_hv`` of the whole batch, median
+    over ``repeats``. The naive twin runs on ``naive_images`` images (h and v), its 40-view time is
+    extrapolated from its per-image h+v median. The result of every naive call is compared.
+    """
+    imgs = [torch.from_numpy(sil[i]).to(device) for i in range(min(n_images, len(sil)))]
+    h = _per_image(lambda x: cut_slabs(x, K_T), imgs, repeats)
+    hv = _per_image(lambda x: cut_slabs_hv(x, K_T), imgs, repeats)
+    batch_t = torch.from_numpy(sil[:T_TEST]).to(device)
+    batch = time_fn(lambda: cut_slabs_hv(batch_t, K_T), device=device, repeats=repeats)
+    batch_cpu = cpu_time(lambda: cut_slabs_hv(batch_t, K_T), repeats=repeats)
+    naive_h, naive_hv, same = [], [], True
+    for i in range(min(naive_images, len(sil))):
+        t = time.perf_counter()
+        nh = cut_slabs_naive(sil[i], K_T)
+        t_h = time.perf_counter() - t
+        nv = cut_slabs_naive(sil[i].T, K_T)
+        naive_h.append(t_h)
+        naive_hv.append(time.perf_counter() - t)
+        fh, fv = cut_slabs_hv(torch.from_numpy(sil[i]).to(device), K_T)
+        for s, ref in ((fh, nh), (fv, nv)):
+            n = int(s.n)
+            same &= list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True)) == ref
+    nh_s, nhv_s = statistics.median(naive_h), statistics.median(naive_hv)
+    return {"fast_h_s": h["median_s"], "fast_h_cpu_s": h["median_cpu_s"], "fast_h_max_s": h["max_s"],
+            "fast_hv_s": hv["median_s"], "fast_hv_cpu_s": hv["median_cpu_s"], "fast_hv_max_s": hv["max_s"],
+            "fast_hv_40_views_s": batch["median_s"], "fast_hv_40_views_iqr_s": batch["iqr_s"],
+            "fast_hv_40_views_cpu_s": batch_cpu, "per_image_images": h["images"], "repeats": repeats,
+            "naive_h_s": nh_s, "naive_hv_s": nhv_s, "naive_hv_40_views_extrapolated_s": nhv_s * T_TEST,
+            "naive_images_timed": len(naive_h), "speedup_h": nh_s / h["median_s"],
+            "speedup_hv": nhv_s / hv["median_s"], "naive_equals_fast": bool(same),
+            "target_per_image_direction_s": 0.002, "target_40_views_s": 0.15}
 
 
 def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=(2, 3)) -> dict:
@@ -180,9 +217,12 @@ def _summary(res: dict) -> str:
             f"(with bank prep {m['fast_including_bank_preparation_s'] * 1e3:.1f} ms, dense "
             f"{m['dense_s']:.2f} s, naive ~{m['naive_extrapolated_s']:.0f} s extrapolated); "
             f"x{m['speedup_fast_vs_cpp']:.1f} vs C++ 1.79 s; exact={m['exact_fast_equals_dense']}")
-        lines.append(f"[{name}] cut one image h: {c['fast_h_s'] * 1e3:.1f} ms "
-                     f"(naive {c['naive_h_s']:.2f} s), "
-                     f"h+v {c['fast_hv_s'] * 1e3:.1f} ms, 40 views h+v {c['fast_hv_40_views_s']:.2f} s")
+        lines.append(f"[{name}] cut per image (median of {c['per_image_images']}): h {c['fast_h_s'] * 1e3:.2f} ms, "
+                     f"h+v {c['fast_hv_s'] * 1e3:.2f} ms (naive h {c['naive_h_s']:.2f} s, h+v "
+                     f"{c['naive_hv_s']:.2f} s); 40 views h+v {c['fast_hv_40_views_s'] * 1e3:.0f} ms wall, "
+                     f"{c['fast_hv_40_views_cpu_s'] * 1e3:.0f} ms CPU "
+                     f"(naive ~{c['naive_hv_40_views_extrapolated_s']:.0f} s extrapolated); "
+                     f"exact={c['naive_equals_fast']}")
         per = w["per_pair_s"]
         lines.append(f"[{name}] row distance per pair: runs {per['runs_all_pairs'] * 1e9:.0f} ns, dense "
                      f"{per['dense_pairs'] * 1e6:.2f} us, naive {per['naive'] * 1e6:.0f} us")

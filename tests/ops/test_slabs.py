@@ -187,16 +187,187 @@ class TestCutSlabs:
         assert all((x.cpu() == y).all() for x, y in zip(a, b, strict=True))
 
 
-def test_numpy_features_equal_torch():
-    """The CPU (numpy) feature pass of ``cut_slabs`` equals the torch pass used on other devices."""
+def test_prepare_consecutive_distances_equal_torch():
+    """The run-based consecutive-row distances of the fast path equal the dense torch ones."""
     from bishtorch.ops.hausdorff import RowFeatures, feature_distance, row_features
-    from bishtorch.ops.slabs import _features_consec_np
+    from bishtorch.ops.slabs import _prepare
 
     sil = blob_batch(3, 64, 64, seed=11)
     sil[0, 20:23] = False  # empty rows
-    fg, bg, dt_fg, dt_bg, consec = _features_consec_np(sil)
+    sil[1, 30:40, 25:27] = False  # holes: multi-run rows
     f = row_features(torch.from_numpy(sil))
-    d = feature_distance(RowFeatures(*(x[:, 1:] for x in f)), RowFeatures(*(x[:, :-1] for x in f)))
-    assert (fg == f.fg.numpy()).all() and (bg == f.bg.numpy()).all()
-    assert (dt_fg == f.dt_fg.numpy()).all() and (dt_bg == f.dt_bg.numpy()).all()
-    assert (consec[:, 1:] == d.numpy()).all()
+    d = feature_distance(RowFeatures(*(x[:, 1:] for x in f)), RowFeatures(*(x[:, :-1] for x in f))).numpy()
+    fg = f.fg.numpy()
+    for i, (img, _, keys, kval) in enumerate(_prepare(fg)):
+        assert keys == [r for r in range(1, 64) if fg[i, r].any() and fg[i, r - 1].any()]
+        for r, v in zip(keys, kval, strict=True):
+            assert (v if v >= 0 else img.dist(r - 1, r)) == d[i, r - 1]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Randomised cross-checks of the fast path (run-based distances, heap pick, inlined fidelity merge)
+# ----------------------------------------------------------------------------------------------------
+
+
+def random_silhouette(rng: np.random.Generator, H: int, W: int) -> np.ndarray:
+    """Adversarial silhouette of one of 9 kinds: blobs with holes, stacked bars with gaps, rectangles
+    with holes, components side by side, 1-3 row shapes, noise, comb / staircase, ragged blob with
+    empty rows, dots and lines touching the borders."""
+    m = np.zeros((H, W), dtype=bool)
+    kind = int(rng.integers(0, 9))
+    y, x = np.mgrid[:H, :W]
+    if kind == 0:  # blobs: union of ellipses minus holes
+        for _ in range(int(rng.integers(1, 4))):
+            m |= (((y - rng.uniform(0, H)) / rng.uniform(1, 2 + H / 2)) ** 2
+                  + ((x - rng.uniform(0, W)) / rng.uniform(1, 2 + W / 2)) ** 2) <= 1
+        for _ in range(int(rng.integers(0, 3))):
+            m &= ~((((y - rng.uniform(0, H)) / rng.uniform(1, 1 + H / 5)) ** 2
+                    + ((x - rng.uniform(0, W)) / rng.uniform(1, 1 + W / 5)) ** 2) <= 1)
+    elif kind == 1:  # stacked bars of 1-6 rows with 0-4 empty rows between
+        r = int(rng.integers(0, 3))
+        while r < H:
+            h = int(rng.integers(1, 7))
+            s, e = sorted(rng.integers(0, W, 2).tolist())
+            m[r:r + h, s:e + 1] = True
+            r += h + int(rng.integers(0, 5))
+    elif kind == 2:  # rectangle with rectangular holes
+        m[int(rng.integers(0, H // 3)):int(rng.integers(2 * H // 3, H + 1)),
+          int(rng.integers(0, W // 3)):int(rng.integers(2 * W // 3, W + 1))] = True
+        for _ in range(int(rng.integers(1, 4))):
+            r0, c0 = int(rng.integers(0, H)), int(rng.integers(0, W))
+            m[r0:r0 + int(rng.integers(1, H // 3 + 2)), c0:c0 + int(rng.integers(1, W // 3 + 2))] = False
+    elif kind == 3:  # components side by side and stacked (legs, handles)
+        for _ in range(int(rng.integers(2, 6))):
+            r0, c0 = int(rng.integers(0, H)), int(rng.integers(0, W))
+            m[r0:r0 + int(rng.integers(1, H // 2 + 2)), c0:c0 + int(rng.integers(1, 6))] = True
+    elif kind == 4:  # 1-3 row shape, maybe with gaps
+        r0 = int(rng.integers(0, H - 2))
+        m[r0:r0 + int(rng.integers(1, 4))] = rng.random((1, W)) < rng.uniform(0.3, 1.0)
+    elif kind == 5:  # noise of random density
+        m = rng.random((H, W)) < rng.uniform(0.02, 0.95)
+    elif kind == 6:  # comb / staircase
+        step = int(rng.integers(1, 5))
+        for r in range(H):
+            m[r, : (r // step) % W + 1] = True
+        m[:, :: int(rng.integers(2, 6))] &= rng.random() < 0.5
+    elif kind == 7:  # noisy blob: ragged boundary, sparse rows
+        m = (((y - H / 2) / (H / 3)) ** 2 + ((x - W / 2) / (W / 3)) ** 2) <= 1
+        m ^= rng.random((H, W)) < 0.1
+        m[rng.random(H) < 0.2] = False
+    else:  # a few dots and thin lines, touching the borders
+        for _ in range(int(rng.integers(1, 8))):
+            m[int(rng.integers(0, H)), int(rng.integers(0, W))] = True
+        m[:, int(rng.integers(0, W))] = rng.random() < 0.5
+        m[int(rng.integers(0, H))] = rng.random() < 0.5
+    return m
+
+
+
+def random_set(seed: int, n: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [random_silhouette(rng, int(rng.integers(3, 49)), int(rng.integers(3, 41))) for _ in range(n)]
+
+
+def runs_of(row: np.ndarray) -> tuple[list[int], list[int]]:
+    d = np.diff(np.concatenate([[0], row.astype(int), [0]]))
+    return np.flatnonzero(d == 1).tolist(), (np.flatnonzero(d == -1) - 1).tolist()
+
+
+@pytest.mark.parametrize("W", [3, 8, 13, 40, 256, 300])
+def test_row_distance_matches_naive(W):
+    """Run-based row distance (single-run closed form, single vs multi, aligned, general) vs brute force."""
+    from bishtorch._reference.hausdorff import row_distance_naive
+    from bishtorch.ops.slabs import _Image
+
+    rng = np.random.default_rng(W)
+    for _ in range(400 if W < 100 else 150):
+        rows = []
+        for _ in range(2):
+            if rng.random() < 0.4:
+                m = rng.random(W) < rng.uniform(0.05, 0.95)
+            else:
+                m = np.zeros(W, dtype=bool)
+                for _ in range(int(rng.integers(1, 5))):
+                    s = int(rng.integers(0, W))
+                    m[s:s + int(rng.integers(1, max(2, W // 3)))] = True
+            m[0] = m[-1] = False
+            if not m.any():
+                m[int(rng.integers(1, W - 1))] = True
+            rows.append(m)
+        if rng.random() < 0.4:  # a perturbed copy: same run count, small shifts
+            m = rows[0].copy()
+            m[int(rng.integers(1, W - 1))] ^= True
+            if m.any():
+                rows[1] = m
+        (Sa, Ea), (Sb, Eb) = runs_of(rows[0]), runs_of(rows[1])
+        img = _Image(2, W, [Sa, Sb], [Ea, Eb], [True, True], [0, 1])
+        ref = row_distance_naive(rows[0], rows[1])
+        assert img.dist(0, 1) == ref and img.dist(1, 0) == ref
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_random_matches_naive(seed):
+    """Fast fidelity cut == the literal port on random and adversarial silhouettes, both directions."""
+    sils = random_set(seed, 100)
+    for K in (5, 10):
+        for i, x in enumerate(sils):
+            h, v = cut_slabs_hv(x, K)
+            assert as_list(h) == cut_slabs_naive(x, K), (seed, i, K, "h")
+            assert as_list(v) == cut_slabs_naive(x.T, K), (seed, i, K, "v")
+
+
+def test_fast_fidelity_equals_generic():
+    """The specialised fidelity loop equals the generic (clean / fidelity) agglomeration run in
+    fidelity mode, on render-like 256 x 256 silhouettes and on the random set, K in 1, 5, 10."""
+    from bishtorch.ops.slabs import _cut_fidelity, _cut_image, _prepare
+
+    sils = list(blob_batch(6, seed=21)) + random_set(4, 80)
+    for x in sils:
+        for y in (x, x.T):
+            fg = np.ascontiguousarray(y, dtype=bool)[None].copy()
+            fg[..., 0] = fg[..., -1] = False
+            for K in (1, 5, 10):
+                (img, consec, keys, kval), = _prepare(fg)
+                fast = _cut_fidelity(img, keys, list(kval), K, 8)
+                (img, consec, keys, kval), = _prepare(fg)
+                assert fast == _cut_image(img, consec, K, False, 8)
+
+
+# sha256 (first 16 hex digits) of the clean-mode slabs of random_set(2024, 300), both directions,
+# as computed by the previous (numpy distance transform, argmin) implementation
+CLEAN_DIGESTS = {5: "c87d943d2bdd5ad3", 10: "acd7571f33a1e4f6"}
+
+
+@pytest.mark.parametrize("K", [5, 10])
+def test_clean_mode_regression(K):
+    import hashlib
+
+    out = []
+    for x in random_set(2024, 300):
+        for y in (x, x.T.copy()):
+            s = cut_slabs(y, K, mode="clean")
+            sl = as_list(s)
+            out.append(sl)
+            rows = np.flatnonzero(y[:, 1:-1].any(1))
+            assert (len(sl) >= 1) == (len(rows) >= 1) and len(sl) <= K
+            cover = np.zeros(y.shape[0], dtype=bool)
+            for k, (st, e, r) in enumerate(sl):
+                assert st <= r <= e and y[r, 1:-1].any() and (k + 1 == len(sl) or e < sl[k + 1][0])
+                cover[st:e + 1] = True
+            assert cover[rows].all()
+    assert hashlib.sha256(repr(out).encode()).hexdigest()[:16] == CLEAN_DIGESTS[K]
+
+
+def test_gc_state_restored():
+    import gc
+
+    sil = blob_batch(2, 32, 32, seed=1)
+    assert gc.isenabled()
+    cut_slabs(sil, 5)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        cut_slabs(sil, 5)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
