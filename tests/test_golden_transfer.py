@@ -5,7 +5,6 @@ import pytest
 from bishtorch.golden import excluded, pipeline, transfer
 
 
-
 def _dir(root, name):
     d = root / name
     if not d.is_dir():

@@ -1,13 +1,12 @@
 """``bishtorch bench [NAME ...] [--device cpu|cuda|auto]``: run benchmarks, write JSON, print medians.
 
 Benchmarks live in ``tests/benchmarks/bm_<NAME>.py`` (kept apart from the tests: pytest does not collect
-them); each has ``run(device) -> dict`` and writes ``experiments/benchmarks/<name>.json`` with the commit,
-versions and device.
+them); each has ``main(argv)`` (the same as ``python -m tests.benchmarks.bm_<NAME>``) that measures, prints a
+summary and writes ``experiments/benchmarks/<name>.json`` with the commit, versions, threads and device.
 """
 
 import argparse
 import importlib
-import json
 import sys
 
 from bishtorch.device import resolve_device
@@ -33,7 +32,6 @@ def main(argv: list[str]) -> int:
         sys.path.insert(0, str(REPO_ROOT))
     for name in names:
         module = importlib.import_module(f"tests.benchmarks.bm_{name}")
-        print(f"== {name} on {device}")
-        result = module.run(device=str(device))
-        print(json.dumps(result, indent=1, default=str)[:4000])
+        print(f"== {name} on {device}", flush=True)
+        module.main(["--device", str(device)])
     return 0

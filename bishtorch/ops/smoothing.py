@@ -12,6 +12,7 @@ minimises ``U_i(l) - 2 * w * sum_{j in kNN(i)} s_ij [old_j = l]`` (``w = 0.1``).
 
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -32,15 +33,22 @@ class KnnGraph(NamedTuple):
 
 
 def knn_graph(points: Tensor, k: int = 50, chunk: int = 1024) -> KnnGraph:
-    """Exact kNN (self included) by chunked brute force in float64.
+    """Exact kNN (self included) in float64: a k-d tree on CPU (scipy), chunked brute force elsewhere.
 
     Args:
         points: ``[N, 3]`` float.
         k: neighbours per point (clamped to ``N``).
-        chunk: query rows per block (memory ``chunk x N``).
+        chunk: query rows per block of the brute-force path (memory ``chunk x N``).
     """
     N = points.shape[0]
     k = min(k, N)
+    if points.device.type == "cpu" and N > 0:
+        from scipy.spatial import cKDTree
+
+        pn = points.detach().double().numpy()
+        d, i = cKDTree(pn).query(pn, k=k)
+        d, i = np.asarray(d).reshape(N, k), np.asarray(i).reshape(N, k)
+        return KnnGraph(torch.from_numpy(i).long(), torch.from_numpy(d * d))
     p = points.double()
     idx = torch.empty(N, k, dtype=torch.long, device=points.device)
     d2 = torch.empty(N, k, dtype=torch.float64, device=points.device)

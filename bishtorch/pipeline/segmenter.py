@@ -91,7 +91,7 @@ class BishSegmenter:
     def __init__(self, bank: ImageBank, cfg: SegmenterCfg = SegmenterCfg()):
         self.bank = bank
         self.cfg = cfg
-        self._proto = None
+        self._prepared: dict[str, tuple] = {}   # bank slabs with their range-maximum tables, per image subset
 
     @classmethod
     def build(cls, clouds: list[SurfelCloud], cfg: SegmenterCfg = SegmenterCfg(),
@@ -129,10 +129,17 @@ class BishSegmenter:
         h, v = cut_slabs_hv(sil.reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
         return TestViews(res.index, valid, prepare_slabs(h), prepare_slabs(v))
 
-    def _distances(self, test: TestViews, images: Tensor) -> Tensor:
+    def _bank_slabs(self, key: str, images: Tensor) -> tuple:
+        """Prepared bank slabs of ``images`` (built once per key: a category or the prototypes)."""
+        if key not in self._prepared:
+            bank = self.bank
+            self._prepared[key] = (prepare_slabs(select_slabs(bank.slabs_h, images)),
+                                   prepare_slabs(select_slabs(bank.slabs_v, images)))
+        return self._prepared[key]
+
+    def _distances(self, test: TestViews, images: Tensor, key: str) -> Tensor:
         """``[B, V, len(images)]`` BiSH distances; unused views get ``INF_COST``."""
-        bank = self.bank
-        bh, bv = select_slabs(bank.slabs_h, images), select_slabs(bank.slabs_v, images)
+        bh, bv = self._bank_slabs(key, images)
         D = image_distance(test.slabs_h, test.slabs_v, bh, bv, self.cfg.bish.mode,
                            max_bytes=self.cfg.bish.max_bytes).D
         B, V = test.valid.shape
@@ -141,7 +148,7 @@ class BishSegmenter:
     def categorize_views(self, test: TestViews) -> Tensor:
         """``[B, C]`` scores against the prototypes (unused views count 0 in the released sum)."""
         protos = self.bank.prototype_images()
-        D = self._distances(test, protos).to(torch.float64)
+        D = self._distances(test, protos, "prototypes").to(torch.float64)
         D = D.masked_fill(D >= INF_COST, float("inf"))
         if self.cfg.bish.categorize == "released":
             D = D.masked_fill(~test.valid[..., None], 0.0)               # unused views add nothing
@@ -152,7 +159,7 @@ class BishSegmenter:
         """Segment cloud ``b`` of ``test`` with the bank images of ``category``."""
         cfg, bank = self.cfg.bish, self.bank
         images = bank.category_images(category)
-        D = self._distances(_one(test, b), images)[0]                  # [V, m]
+        D = self._distances(_one(test, b), images, f"category:{category}")[0]   # [V, m]
         valid = test.valid[b]
         n_valid = int(valid.sum())
         V = valid.shape[0]

@@ -109,12 +109,17 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None) -> di
     return payload
 
 
-if __name__ == "__main__":
-    import os
+def main(argv=None) -> int:
+    import argparse
 
-    env = os.environ.get("BM_THREADS")
-    print(
-        json.dumps(
-            run(repeats=int(os.environ.get("BM_REPEATS", "5")), threads=int(env) if env else None), indent=1
-        )
-    )
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--threads", type=int, default=None)
+    a = p.parse_args(argv)
+    print(json.dumps(run(a.device, repeats=a.repeats, threads=a.threads), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    main()

@@ -98,9 +98,15 @@ def run(device="cpu", repeats: int = 5, configs=((1, 1), (2, 1), (1, 2)), naive_
     return res
 
 
-def main():
+def main(argv=None):
+    """CPU always; CUDA too with ``--device cuda`` (or ``auto``) when available."""
+    import argparse
+
+    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args.add_argument("--device", default="cpu")
+    device = args.parse_args(argv).device
     payloads = {"cpu": run("cpu")}
-    if torch.cuda.is_available():
+    if device != "cpu" and torch.cuda.is_available():
         payloads["cuda"] = run("cuda", naive_views=())
     path = write_result("render", payloads, device="cuda" if "cuda" in payloads else "cpu")
     for name, p in payloads.items():

@@ -121,5 +121,16 @@ def _reference_estimate() -> dict | None:
             "how": "extrapolated from render.json and bish_matching.json (naive twins on a subset)"}
 
 
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--repeats", type=int, default=3)
+    a = p.parse_args(argv)
+    print(json.dumps(run(a.device, repeats=a.repeats), indent=1))
+    return 0
+
+
 if __name__ == "__main__":
-    print(json.dumps(run(), indent=1))
+    main()

@@ -58,3 +58,16 @@ class TestSmoothLabels:
 
     def test_label_set_order(self):
         assert label_set(torch.tensor([3, 1, 3, -1, 0, 1])).tolist() == [3, 1, -1, 0]
+
+
+def test_knn_graph_kdtree_equals_brute_force():
+    from bishtorch.ops.smoothing import knn_graph
+
+    g = torch.Generator().manual_seed(3)
+    pts = torch.rand(400, 3, generator=g, dtype=torch.float64)
+    kd = knn_graph(pts, k=12)
+    d2 = ((pts[:, None] - pts[None]) ** 2).sum(-1)
+    val, ind = torch.topk(d2, 12, dim=1, largest=False, sorted=True)
+    torch.testing.assert_close(kd.d2, val, rtol=1e-12, atol=1e-15)
+    assert torch.equal(kd.idx, ind)                     # random points: no distance ties
+    assert (kd.idx[:, 0] == torch.arange(400)).all()    # the point itself first
