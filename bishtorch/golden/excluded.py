@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from bishtorch.golden.common import GoldenSetResult
-from bishtorch.golden.transfer import _try, backtrack_pairs, cut_slabs_fallback
+from bishtorch.golden.transfer import recut_and_backtrack
 from bishtorch.ops.confidence import confidence_weights
 from bishtorch.ops.transfer import pixel_map, transfer_labels
 
@@ -27,20 +27,10 @@ def check_set(set_dir: Path, mode: str = "fidelity", device="cpu") -> GoldenSetR
     """Run our transfer on the excluded pairs of ``set_dir/excluded_inputs.npz`` and check the defined handling."""
     d = np.load(Path(set_dir) / "excluded_inputs.npz")
     n = len(d["test_names"])
-    cut = _try("bishtorch.ops.slabs", "cut_slabs_hv")
-    btk = _try("bishtorch.ops.slab_dp", "slab_dp_backtrack")
-    if cut is None:
-
-        def cut(s, K, _mode):
-            return cut_slabs_fallback(s, K)
-
     tsil = torch.as_tensor(d["test_sil"], device=device)
     dlab = torch.as_tensor(d["data_lab"], device=device).long()
     details, ok_n, worst = [], 0, ""
-    th, tv = cut(tsil, 10, mode)
-    dh, dv = cut(dlab >= 0, 5, mode)
-    ph, ch = backtrack_pairs(th, dh, btk)
-    pv, cv = backtrack_pairs(tv, dv, btk)
+    th, tv, dh, dv, ph, pv, ch, cv = recut_and_backtrack(tsil, dlab >= 0, mode)
     pm = pixel_map(th, tv, dh, dv, ph, pv, *tsil.shape[1:])
     lab = transfer_labels(tsil, dlab, pm, mode)
     conf = confidence_weights(th, tv, dh, dv, ph, pv, ch, cv, mode)
@@ -67,6 +57,4 @@ def check_set(set_dir: Path, mode: str = "fidelity", device="cpu") -> GoldenSetR
         else:
             ok_n += 1
         details.append(f"{name} [{reason}]: {'handled' if not problems else '; '.join(problems)}")
-    if btk is None:
-        details.append("no slab_dp: private DP fallback used")
     return GoldenSetResult("excluded", n, ok_n, worst, details, counts_for_exit=False)

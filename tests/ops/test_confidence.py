@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from bishtorch._reference.confidence import confidence_naive
-from bishtorch.golden.transfer import dp_backtrack_fallback, slabs_from_npz
+from bishtorch._reference.slab_dp import slab_dp_backtrack_naive, slab_dp_naive
+from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.confidence import confidence_weights, penalty_map, slab_cost_matrix
 from bishtorch.ops.transfer import pairs_to_tensor
 from bishtorch.structures import Slabs
@@ -44,8 +45,12 @@ def _random_slabs(rng, V, K, size, start0=False):
 
 def _pairs_and_costs(t: Slabs, d: Slabs):
     C = slab_cost_matrix(t, d)
-    out = [dp_backtrack_fallback(C[v].tolist(), int(t.n[v]), int(d.n[v])) for v in range(C.shape[0])]
-    return [p for p, _ in out], torch.tensor([c for _, c in out])
+    lists, costs = [], []
+    for v in range(C.shape[0]):
+        m, n = int(t.n[v]), int(d.n[v])
+        lists.append(slab_dp_backtrack_naive(C[v].tolist(), m, n))
+        costs.append(slab_dp_naive(C[v].tolist(), m, n))
+    return lists, torch.tensor(costs)
 
 
 def _case(seed, V=3, size=20, start0=False):

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from bishtorch._reference.slab_dp import slab_dp_backtrack_naive
 from bishtorch._reference.transfer import _nearest_naive, transfer_labels_naive
-from bishtorch.golden.transfer import dp_backtrack_fallback, slabs_from_npz
+from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.transfer import (
     fill_background,
     nearest_foreground_labels,
@@ -41,7 +42,7 @@ def _pack(starts_list, ends_list, K, W):
 def _random_pairs(rng, m, n):
     """A random DP back-track pair list (code's order) for an m x n random cost matrix."""
     C = rng.integers(0, 5, size=(m, n))
-    return dp_backtrack_fallback(C.tolist(), m, n)[0]
+    return slab_dp_backtrack_naive(C.tolist(), m, n)
 
 
 def _random_case(rng, V=3, size=24, Kt=5, Kd=3):
@@ -179,7 +180,7 @@ class TestTransferLabels:
         """Degenerate DP (m < n): test slab 0 is listed with (0, n-m) and then (0, 0); the later block wins."""
         t = _pack([np.array([2, 10])], [np.array([9, 19])], 3, 24)
         d = _pack([np.array([1, 6, 12])], [np.array([5, 11, 20])], 3, 24)
-        pairs = dp_backtrack_fallback([[1, 2, 3], [4, 5, 6]], 2, 3)[0]
+        pairs = slab_dp_backtrack_naive([[1, 2, 3], [4, 5, 6]], 2, 3)
         assert pairs == [(1, 2), (0, 1), (0, 0)]
         pm = pixel_map(t, t, d, d, pairs_to_tensor([pairs]), pairs_to_tensor([pairs]), 24, 24)
         r = pm.rowmap[0]
