@@ -20,19 +20,8 @@ from bishtorch.ops.image_distance import image_distance
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.ops.smoothing import smooth_labels
 from bishtorch.ops.votes import vote_labels
+from bishtorch.pipeline.match import argmin_first, select_slabs
 from bishtorch.pipeline.transfer import fuse, transfer_and_vote
-from bishtorch.structures import Slabs
-
-
-def retrieve(D: torch.Tensor, rank: torch.Tensor | None = None) -> torch.Tensor:
-    """``[V]`` arg-min over ``D [V, M]``; ties to the smallest ``rank [M]`` (default: smallest index)."""
-    M = D.shape[1]
-    r = torch.arange(M, device=D.device) if rank is None else rank.to(D.device).long()
-    return (D.long() * M + r[None, :]).argmin(1)
-
-
-def _select(s: Slabs, idx: torch.Tensor) -> Slabs:
-    return Slabs(*(t[idx] for t in s))
 
 
 def run_cloud(d, mode: str = "fidelity", device="cpu", source: str = "chain") -> dict:
@@ -60,9 +49,9 @@ def run_cloud(d, mode: str = "fidelity", device="cpu", source: str = "chain") ->
         rank = torch.as_tensor(d["data_readdir_rank"], device=device)
     else:
         rank = torch.as_tensor(np.argsort(np.argsort(d["data_names"], kind="stable")), device=device)
-    match = retrieve(D, rank)
-    res = transfer_and_vote(pts, index, th, tv, _select(dh, match), _select(dv, match), data_lab[match], L, mode,
-                            order)
+    match = argmin_first(D, rank)                    # ties: first in the given rank
+    mh, mv = select_slabs(dh, match), select_slabs(dv, match)
+    res = transfer_and_vote(pts, index, th, tv, mh, mv, data_lab[match], L, mode, order)
     return {"D": D, "match": match, "transferred": res.transferred, "P": res.P, "w": res.w,
             "labels_voted": res.labels_voted, "labels_final": fuse(pts, res, L, "knn", mode), "notes": []}
 

@@ -427,13 +427,13 @@ def _cut_image(img: _Image, consec: list, K: int, clean: bool, min_lines: int) -
 
 def _cut_fidelity(img: _Image, keys: list[int], kval: list[int], K: int, min_lines: int) -> list[tuple[int, int, int]]:
     """Fidelity-mode slabs of one analysed image: :func:`_cut_image` and :func:`_agglomerate`
-    specialised to the released code's rules, merge step and single-run distance inlined.
+    specialised to the released code's rules, with the merge step inlined.
 
     Args:
         keys: distance-map keys (rows ``r >= 1`` with rows ``r`` and ``r - 1`` non-empty), increasing.
         kval: ``d(row r, row r-1)`` for each key, ``-1`` where it is not single-run (computed here).
     """
-    F, L, MU, nearest, dist = img.F, img.L, img.MU, img.nearest, img.dist
+    nearest, dist = img.nearest, img.dist
     SQ = _sqrt_table(img.H)
     n = len(keys)
     if not n:
@@ -524,17 +524,7 @@ def _cut_fidelity(img: _Image, keys: list[int], kval: list[int], K: int, min_lin
         rt = rep[t] = nearest[(s + e) // 2]
         if nu >= 0:  # persistence sqrt(|rt - rb + 1|) * d(rt, rb), in double
             rb = rep[nu]
-            if MU[rt] or MU[rb]:
-                d = dist(rt, rb)
-            else:  # two single-run rows: max(|a1 - b1|, |a2 - b2|)
-                d = F[rt] - F[rb]
-                if d < 0:
-                    d = -d
-                x = L[rt] - L[rb]
-                if x > d:
-                    d = x
-                elif -x > d:
-                    d = -x
+            d = dist(rt, rb)
             w = rt - rb + 1
             up[t] = down[nu] = SQ[w if w >= 0 else -w] * d
             m = up[nu] if up[nu] < down[nu] else down[nu]
@@ -544,17 +534,7 @@ def _cut_fidelity(img: _Image, keys: list[int], kval: list[int], K: int, min_lin
                     heappush(heap, (m, nu))
         if nd >= 0:
             rb = rep[nd]
-            if MU[rt] or MU[rb]:
-                d = dist(rt, rb)
-            else:
-                d = F[rt] - F[rb]
-                if d < 0:
-                    d = -d
-                x = L[rt] - L[rb]
-                if x > d:
-                    d = x
-                elif -x > d:
-                    d = -x
+            d = dist(rt, rb)
             w = rt - rb + 1
             down[t] = up[nd] = SQ[w if w >= 0 else -w] * d
             m = up[nd] if up[nd] < down[nd] else down[nd]

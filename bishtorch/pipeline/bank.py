@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.pipeline.match import select_slabs
 from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
 from bishtorch.pipeline.render import RenderCfg, label_images, render_views
 from bishtorch.pipeline.views import ViewsCfg
@@ -179,7 +180,7 @@ class ImageBank:
             if len(objs) <= k:
                 out.append(objs.tolist())
                 continue
-            h, v = prepare_slabs(_sel(self.slabs_h, idx)), prepare_slabs(_sel(self.slabs_v, idx))
+            h, v = prepare_slabs(select_slabs(self.slabs_h, idx)), prepare_slabs(select_slabs(self.slabs_v, idx))
             D = image_distance(h, v, h, v, mode).D                      # [m, m], both cut with K_d
             local = torch.searchsorted(objs, self.image_object[idx])
             M = object_distance_matrix(D, local, len(objs))
@@ -250,10 +251,6 @@ class ImageBank:
                 if got[name] != known[name]:
                     raise BankMismatchError(f"{path}: cloud {name} differs from the one the bank was built from")
         return bank
-
-
-def _sel(s: Slabs, idx: Tensor) -> Slabs:
-    return Slabs(*(t[idx] for t in s))
 
 
 def _flatten(prefix: str, d: dict) -> dict:

@@ -37,7 +37,8 @@ def test_symmetric_can_differ_from_released():
     assert category_scores(D, torch.tensor([0, 0]), 1, "released").item() == 4
     assert category_scores(D, torch.tensor([0, 0]), 1, "symmetric").item() == 4  # min(4, 1 + 50)
     D = torch.tensor([[[1], [1], [1], [1]]])
-    assert category_scores(D, torch.tensor([0]), 1, "symmetric").item() == 1   # min(4, 1)
+    assert category_scores(D, torch.tensor([0]), 1, "released").item() == 4
+    assert category_scores(D, torch.tensor([0]), 1, "symmetric").item() == 1   # min(4, 1): the variants differ
 
 
 def test_bad_variant():
