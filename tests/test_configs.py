@@ -5,13 +5,19 @@ import pytest
 from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.config.convert import ConfigError, build
-from bishtorch.config.schema import DemoCfg
+from bishtorch.config.schema import DemoCfg, EvalCfg
 from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
 
-SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg}
+SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg}
 # Groups not (yet) used by a primary config compose on their own into their settings dataclass.
 GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg}
+# Groups in the global package set keys elsewhere: what each option must have set.
+GLOBAL_GROUPS = {
+    "mode": lambda cfg, option: cfg.render.mode == cfg.bank.mode == cfg.bish.mode == option,
+    "params": lambda cfg, option: cfg.params.id == option,
+    "experiment": lambda cfg, option: cfg.experiment_name == option,
+}
 
 
 def primaries() -> list[str]:
@@ -20,6 +26,14 @@ def primaries() -> list[str]:
 
 def group_options() -> list[tuple[str, str]]:
     return sorted((d.name, p.stem) for d in CONFIG_DIR.iterdir() if d.is_dir() for p in d.glob("*.yaml"))
+
+
+def default_groups(primary: str) -> set[str]:
+    """Config groups named in a primary config's defaults list."""
+    import yaml
+
+    entries = yaml.safe_load((CONFIG_DIR / f"{primary}.yaml").read_text()).get("defaults", [])
+    return {k for e in entries if isinstance(e, dict) for k in e}
 
 
 def test_every_primary_has_a_schema():
@@ -34,7 +48,7 @@ def test_primary_composes(name):
 
 @pytest.mark.parametrize("group, option", group_options())
 def test_group_option_composes(group, option):
-    users = [p for p in primaries() if group in compose(p)]
+    users = [p for p in primaries() if group in default_groups(p)]
     if not users:
         assert group in GROUP_SCHEMAS, f"configs/{group}/{option}.yaml is used by no primary config and has no schema"
         node = compose(f"{group}/{option}")[group]  # a group file composed alone sits under its group key
@@ -42,7 +56,10 @@ def test_group_option_composes(group, option):
         return
     for primary in users:
         cfg = build(SCHEMAS[primary], compose(primary, [f"{group}={option}"]))
-        assert getattr(cfg, group) is not None
+        if group in GLOBAL_GROUPS:
+            assert GLOBAL_GROUPS[group](cfg, option)
+        else:
+            assert getattr(cfg, group) is not None
 
 
 def test_typo_names_the_key():
@@ -50,3 +67,23 @@ def test_typo_names_the_key():
         build(DemoCfg, compose("demo", ["+data.surfels.nmu_points=3"]))
     with pytest.raises(ConfigError, match=r"data\.source: 'ply' is not one of"):
         build(DemoCfg, compose("demo", ["data.source=ply"]))
+
+
+def test_paper_tables_sweep_the_paper_settings():
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        t2 = hydra_compose("evaluate", ["experiment=paper_table2"], return_hydra_config=True)
+        t3 = hydra_compose("evaluate", ["experiment=paper_table3"], return_hydra_config=True)
+    assert t2.hydra.mode.name == "MULTIRUN" and t2.hydra.sweeper.params.params == "pi1,pi2,pi3,pi4,pi5"
+    assert "joblib" in t2.hydra.launcher._target_.lower()
+    assert t3.protocol.folds == 4 and t3.params.id == "pi1"
+    seeds = [int(x) for x in t3.hydra.sweeper.params["protocol.seed"].split(",")]
+    covered = sorted(s + r for s in seeds for r in range(t3.protocol.repetitions))
+    assert covered == list(range(10))                          # 10 repetitions, fold seeds 0..9
+    for name, (size, kd, kt, views) in {"pi1": (256, 5, 10, 40), "pi2": (512, 5, 10, 40), "pi3": (256, 10, 20, 40),
+                                         "pi4": (256, 5, 10, 24), "pi5": (256, 5, 10, 60)}.items():
+        cfg = build(EvalCfg, compose("evaluate", [f"params={name}"]))
+        n_views = 40 if cfg.views.kind == "grid" else cfg.views.num_views
+        assert (cfg.render.image_size, cfg.bank.k_data, cfg.bish.k_test, n_views) == (size, kd, kt, views)

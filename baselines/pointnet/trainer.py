@@ -26,7 +26,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import time
 import zlib
 from collections.abc import Callable
@@ -52,6 +51,7 @@ from baselines.pointnet.model import (
     staircase,
 )
 from bishtorch import metrics
+from bishtorch.provenance import write_bytes
 
 log = logging.getLogger(__name__)
 
@@ -203,15 +203,7 @@ def _seed_of(*parts) -> int:
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes(path, data)
 
 
 def atomic_torch_save(obj, path: Path) -> None:

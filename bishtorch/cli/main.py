@@ -12,6 +12,8 @@ COMMANDS = {
     "golden-check": ("bishtorch.golden.cli", "Compare our kernels with the released C++ golden vectors"),
     "bench": ("bishtorch.cli.bench", "Run the benchmarks and write JSON results"),
     "train": ("baselines.pointnet.cli", "Train / evaluate the PointNet baselines on the shared folds"),
+    "evaluate": ("bishtorch.cli.evaluate", "Cross-validated BiSH-PA experiments (Hydra; paper Tables II and III)"),
+    "report": ("bishtorch.cli.report", "Collect experiment runs into the Markdown/HTML comparison report"),
 }
 
 

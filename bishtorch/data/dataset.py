@@ -13,6 +13,7 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 from tqdm.auto import tqdm
 
 from bishtorch.data.cache import SurfelCache
+from bishtorch.data.orient import canonical_frame
 from bishtorch.data.surfels import SurfelCfg
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
@@ -22,6 +23,7 @@ class DataCfg:
     """Which objects to load and how to turn them into clouds.
 
     Attributes:
+        name: short name of this dataset choice, for run folders and reports (e.g. ``"psb15"``).
         source: ``"procedural"`` (generated, no download: the embedded default) or ``"psb"``.
         categories: category names to keep (``None`` = all of the source).
         per_category: procedural objects per category.
@@ -30,8 +32,11 @@ class DataCfg:
         verify_checksums: check PSB files against the manifest.
         surfels: mesh -> cloud settings.
         cache_dir: surfel cache folder (``None`` = ``$BISHTORCH_CACHE`` or ``<repo>/.cache``).
+        orientation: ``"as_distributed"`` (the paper) or ``"pca"`` (each cloud rotated into its principal
+            axes, :mod:`bishtorch.data.orient`; uses the points only).
     """
 
+    name: str = "procedural"
     source: Literal["procedural", "psb"] = "procedural"
     categories: list[str] | None = None
     per_category: int = 5
@@ -41,6 +46,7 @@ class DataCfg:
     surfels: SurfelCfg = field(default_factory=lambda: SurfelCfg(method="sample", num_points=3000,
                                                                   half_diagonal_m=None, radius_rule="knn"))
     cache_dir: str | None = None
+    orientation: Literal["as_distributed", "pca"] = "as_distributed"
 
 
 class Fold(NamedTuple):
@@ -104,20 +110,24 @@ class ObjectDataset:
         meshes: the objects.
         surfels: mesh -> cloud settings.
         cache_dir: cache folder (``None`` = default).
+        orientation: ``"as_distributed"`` or ``"pca"`` (see :class:`DataCfg`).
     """
 
     def __init__(self, meshes: list[LabeledMesh], surfels: SurfelCfg = SurfelCfg(),
-                 cache_dir: str | Path | None = None):
+                 cache_dir: str | Path | None = None, orientation: str = "as_distributed"):
+        if orientation not in ("as_distributed", "pca"):
+            raise ValueError(f"orientation must be 'as_distributed' or 'pca', got {orientation!r}")
         if not meshes:
             raise ValueError("ObjectDataset needs at least one mesh")
         self.meshes = list(meshes)
         self.surfel_cfg = surfels
         self.cache = SurfelCache(cache_dir)
+        self.orientation = orientation
         self._clouds: dict[int, SurfelCloud] = {}
 
     @classmethod
     def from_cfg(cls, cfg: DataCfg, progress: bool = False) -> "ObjectDataset":
-        return cls(load_meshes(cfg, progress), cfg.surfels, cfg.cache_dir)
+        return cls(load_meshes(cfg, progress), cfg.surfels, cfg.cache_dir, cfg.orientation)
 
     def __len__(self) -> int:
         return len(self.meshes)
@@ -142,7 +152,8 @@ class ObjectDataset:
     def cloud(self, i: int) -> SurfelCloud:
         """Surfel cloud of object ``i`` (computed once, cached on disk)."""
         if i not in self._clouds:
-            self._clouds[i] = self.cache.get_or_compute(self.meshes[i], self.surfel_cfg)
+            cloud = self.cache.get_or_compute(self.meshes[i], self.surfel_cfg)
+            self._clouds[i] = canonical_frame(cloud) if self.orientation == "pca" else cloud
         return self._clouds[i]
 
     def clouds(self, indices=None, progress: bool = False) -> list[SurfelCloud]:

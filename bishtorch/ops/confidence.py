@@ -23,7 +23,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from bishtorch.ops.hausdorff import row_distance
+from bishtorch.ops._backend import to_numpy, use_numba
+from bishtorch.ops.hausdorff import BIG, RowFeatures, row_features
 from bishtorch.structures import Slabs
 
 MODES = ("fidelity", "clean")
@@ -41,21 +42,95 @@ class Confidence(NamedTuple):
     w: Tensor
 
 
-def slab_cost_matrix(test: Slabs, data: Slabs) -> Tensor:
-    """``[V, Kt, Kd]`` int64 row distances between the representative lines (padding entries meaningless)."""
-    V, Kt, W = test.line.shape
-    Kd = data.line.shape[1]
-    a = test.line[:, :, None, :].expand(V, Kt, Kd, W).reshape(-1, W)
-    b = data.line[:, None, :, :].expand(V, Kt, Kd, W).reshape(-1, W)
-    ok = a.any(-1) & b.any(-1)
-    d = torch.zeros(a.shape[0], dtype=torch.long, device=a.device)
-    if ok.any():
-        d[ok] = row_distance(a[ok], b[ok]).long()
-    return d.reshape(V, Kt, Kd)
+def slab_cost_matrix(test: Slabs, data: Slabs, backend: str = "auto") -> Tensor:
+    """``[V, Kt, Kd]`` int64 row distances between the representative lines (0 where a line is empty).
+
+    Args:
+        test, data: slabs ``[V, Kt]`` and ``[V, Kd]`` (one dataset image per test image).
+        backend: ``"torch"`` (the dense form of :func:`bishtorch.ops.hausdorff.feature_distance`, each directed
+            term ``max_{x in A} DT_B(x)`` taken as ``max_x A(x) * (DT_B(x) + 1) - 1``: a product broadcasts much
+            faster than a select on CPU), ``"numba"`` (:mod:`bishtorch.ops._confidence_cpu`) or ``"auto"`` (numba
+            for CPU tensors when it is installed). The same distances.
+    """
+    if use_numba(backend, test.line.device):
+        from bishtorch.ops._confidence_cpu import slab_costs
+
+        V, Kt, Kd = test.line.shape[0], test.line.shape[1], data.line.shape[1]
+        out = torch.empty(V, Kt, Kd, dtype=torch.long)
+        slab_costs(to_numpy(test.line.bool()), to_numpy(data.line.bool()), out.numpy())
+        return out.to(test.line.device)
+    ft = RowFeatures(*(t.unsqueeze(2) for t in row_features(test.line)))  # [V, Kt, 1, W]
+    fd = RowFeatures(*(t.unsqueeze(1) for t in row_features(data.line)))  # [V, 1, Kd, W]
+
+    def directed(mask_a: Tensor, dt_b: Tensor) -> Tensor:
+        return (mask_a * (dt_b.to(torch.int32) + 1)).amax(-1) - 1
+
+    d = torch.maximum(
+        torch.maximum(directed(ft.fg, fd.dt_fg), directed(fd.fg, ft.dt_fg)),
+        torch.maximum(directed(ft.bg, fd.dt_bg), directed(fd.bg, ft.dt_bg)),
+    )
+    d = torch.where(ft.empty | fd.empty, BIG, d)
+    ok = test.line.any(-1)[:, :, None] & data.line.any(-1)[:, None, :]
+    return torch.where(ok, d, 0).long()
 
 
 def _round_half_away(x: Tensor) -> Tensor:
     return torch.sign(x) * torch.floor(torch.abs(x) + 0.5)
+
+
+def penalty_rows(
+    test: Slabs, data: Slabs, pairs: Tensor, cost: Tensor, rotated: bool, C: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """The distinct rows of one direction's penalty map and the row each map row copies (fidelity).
+
+    Args: as :func:`penalty_map`.
+
+    Returns:
+        ``table [V, Kt + 1, W]`` float32: row ``k`` is what test slab ``k`` writes (already shifted to columns
+        ``x - 1``), row ``Kt`` is zeros; ``row_of [V, S]`` int64 index into ``table`` of every map row.
+    """
+    device = pairs.device
+    f = torch.float32
+    V, Kt, W = test.line.shape
+    if pairs.shape[1] == 0:  # no pairs (a 0-slab test image): nothing is written
+        pairs = torch.full((V, 1, 2), -1, dtype=torch.long, device=device)
+    if C is None:
+        C = slab_cost_matrix(test, data)
+    tline, dline = (test.line.flip(-1), data.line.flip(-1)) if rotated else (test.line, data.line)
+    x = torch.arange(W, device=device, dtype=torch.int32)  # int32: reductions over int64 are slow on CPU
+    ks = torch.arange(Kt, device=device, dtype=torch.int32)
+    # winning dataset slab of each test slab: the last pair in list order with that test slab
+    P_ = pairs.shape[1]
+    hit = (pairs[..., 0] >= 0)[:, :, None] & (pairs[..., :1] == ks)  # [V, P, Kt]
+    last = torch.where(hit, torch.arange(P_, device=device)[None, :, None], -1).amax(1)  # [V, Kt]
+    b = torch.gather(pairs[..., 1].clamp(min=0), 1, last.clamp(min=0))  # [V, Kt]
+    Cab = torch.gather(C, 2, b[:, :, None])[..., 0].to(f)  # [V, Kt]
+    heights = torch.where(ks < test.n[:, None], test.height, 0).sum(1).to(f)
+    c = cost.to(f) / (data.n.to(f) * heights)  # [V]
+    big = 4 * W
+    a0 = torch.where(tline, x, big).amin(-1).to(f)  # [V, Kt]
+    na = tline.sum(-1).to(f)
+    dl = torch.gather(dline, 1, b[:, :, None].expand(V, Kt, W))  # [V, Kt, W]
+    d0 = torch.where(dl, x, big).amin(-1).to(f)
+    ratio = dl.sum(-1).to(f) / na
+    xf = x.to(f)
+    mapped = _round_half_away(d0[..., None] + ratio[..., None] * (xf - a0[..., None]))  # [V, Kt, W]
+    val = (c[:, None] + Cab)[..., None] + torch.abs(xf - mapped)
+    slab_ok = (ks < test.n[:, None]) & (last >= 0)  # [V, Kt]
+    table = torch.zeros(V, Kt + 1, W, dtype=f, device=device)
+    table[:, :Kt, : W - 1] = torch.where(tline & slab_ok[..., None], val, 0.0)[..., 1:]
+    # map row r belongs to the first written test slab k with start_k <= r + 1 <= end_k
+    r = torch.arange(1, W + 1, device=device)  # [S]: square images, the slab axis has the lines' extent
+    inrow = slab_ok[:, None, :] & (r[:, None] >= test.start[:, None, :]) & (r[:, None] <= test.end[:, None, :])
+    row_of = torch.where(inrow, ks, Kt).amin(-1).long()  # [V, S]
+    return table, row_of
+
+
+def _expand_rows(table: Tensor, row_of: Tensor) -> Tensor:
+    """``out[v, s] = table[v, row_of[v, s]]``: ``[V, R, W]`` and ``[V, S]`` -> ``[V, S, W]`` by row copies."""
+    V, R, W = table.shape
+    flat = (row_of + R * torch.arange(V, device=row_of.device)[:, None]).reshape(-1)
+    return table.reshape(V * R, W).index_select(0, flat).reshape(V, -1, W)
 
 
 def penalty_map(
@@ -75,52 +150,7 @@ def penalty_map(
         ``[V, S, W]`` float32 map, ``S`` = image extent along the slab axis (``rows = start - 1 .. end - 1``,
         columns ``x - 1``; a row ``-1`` is dropped).
     """
-    device = pairs.device
-    f = torch.float32
-    V, Kt, W = test.line.shape
-    if pairs.shape[1] == 0:  # no pairs (a 0-slab test image): nothing is written
-        pairs = torch.full((V, 1, 2), -1, dtype=torch.long, device=device)
-    if C is None:
-        C = slab_cost_matrix(test, data)
-    tline, dline = (test.line.flip(-1), data.line.flip(-1)) if rotated else (test.line, data.line)
-    x = torch.arange(W, device=device)
-    # winning dataset slab of each test slab: the last pair in list order with that test slab
-    P_ = pairs.shape[1]
-    valid = pairs[..., 0] >= 0
-    a = pairs[..., 0].clamp(min=0)
-    hit = valid[:, :, None] & (a[:, :, None] == torch.arange(Kt, device=device))  # [V, P, Kt]
-    pos = torch.where(hit, torch.arange(P_, device=device)[None, :, None], -1)
-    last = pos.amax(1)  # [V, Kt]
-    has = last >= 0
-    b = torch.gather(pairs[..., 1].clamp(min=0), 1, last.clamp(min=0))  # [V, Kt]
-    Cab = torch.gather(C, 2, b[:, :, None])[..., 0].to(f)  # [V, Kt]
-    n_dst = data.n.to(f)
-    heights = torch.where(torch.arange(Kt, device=device) < test.n[:, None], test.height, 0).sum(1).to(f)
-    c = cost.to(f) / (n_dst * heights)  # [V]
-    big = 4 * W
-    a0 = torch.where(tline, x, big).amin(-1).to(f)  # [V, Kt]
-    na = tline.sum(-1).to(f)
-    dl = torch.gather(dline, 1, b[:, :, None].expand(V, Kt, W))  # [V, Kt, W]
-    d0 = torch.where(dl, x, big).amin(-1).to(f)
-    nd = dl.sum(-1).to(f)
-    ratio = nd / na
-    xf = x.to(f)
-    mapped = _round_half_away(d0[..., None] + ratio[..., None] * (xf - a0[..., None]))  # [V, Kt, W]
-    val = (c[:, None] + Cab)[..., None] + torch.abs(xf - mapped)
-    val = torch.where(tline & has[..., None], val, torch.zeros((), dtype=f, device=device))
-    # place: row r + 1 belongs to test slab k; column x - 1 gets val[x]
-    S = W  # square images: the slab axis has the same extent as the lines
-    r = torch.arange(S, device=device) + 1  # [S]
-    ks = torch.arange(Kt, device=device)
-    slab_ok = (ks < test.n[:, None]) & has  # [V, Kt]
-    inrow = slab_ok[:, :, None] & (r >= test.start[:, :, None]) & (r <= test.end[:, :, None])  # [V, Kt, S]
-    covered = inrow.any(1)
-    k_of_row = inrow.to(torch.uint8).argmax(1)  # [V, S]
-    rows = torch.gather(val, 1, k_of_row[:, :, None].expand(V, S, W))  # [V, S, W]
-    rows = torch.where(covered[..., None], rows, torch.zeros((), dtype=f, device=device))
-    out = torch.zeros(V, S, W, dtype=f, device=device)
-    out[:, :, : W - 1] = rows[:, :, 1:]
-    return out
+    return _expand_rows(*penalty_rows(test, data, pairs, cost, rotated, C))
 
 
 def confidence_weights(
@@ -135,6 +165,8 @@ def confidence_weights(
     mode: str = "fidelity",
     sigma: float = 150.0,
     H: int | None = None,
+    C_h: Tensor | None = None,
+    C_v: Tensor | None = None,
 ) -> Confidence:
     """Confidence maps of the transferred labels, batched over views.
 
@@ -146,6 +178,7 @@ def confidence_weights(
         mode: ``"fidelity"`` (the code's map) or ``"clean"`` (``P = 0``, ``w = 1``).
         sigma: scale of ``w = exp(-P^2 / sigma^2)``.
         H: image height (defaults to the line width, i.e. square images).
+        C_h, C_v: optional ``[V, Kt, Kd]`` slab cost matrices of both directions (computed when omitted).
 
     Returns:
         :class:`Confidence` with ``P``, ``w`` of shape ``[V, H, W]`` float32.
@@ -159,8 +192,16 @@ def confidence_weights(
         return Confidence(z, torch.ones_like(z))
     if H != W:
         raise ValueError("fidelity confidence map adds maps in mixed coordinates: needs square images")
-    P = penalty_map(test_h, data_h, pairs_h, cost_h, False) + penalty_map(
-        test_v, data_v, pairs_v, cost_v, True
-    )
-    s2 = torch.tensor(sigma, dtype=torch.float32, device=P.device) ** 2
-    return Confidence(P, torch.exp(-(P * P) / s2))
+    th, rh = penalty_rows(test_h, data_h, pairs_h, cost_h, False, C_h)
+    tv, rv = penalty_rows(test_v, data_v, pairs_v, cost_v, True, C_v)
+    # map row s is th[rh[s]] + tv[rv[s]]: compute P and w once per run of equal (rh, rv) rows, then copy rows
+    R = th.shape[1]
+    code = rh * R + rv  # [V, S]
+    start = torch.ones_like(code, dtype=torch.bool)
+    start[:, 1:] = code[:, 1:] != code[:, :-1]
+    vi, si = torch.nonzero(start, as_tuple=True)  # run starts, view-major
+    P_runs = th.reshape(-1, W)[vi * R + rh[vi, si]] + tv.reshape(-1, W)[vi * R + rv[vi, si]]  # [U, W]
+    s2 = torch.tensor(sigma, dtype=torch.float32, device=P_runs.device) ** 2
+    w_runs = torch.exp(-(P_runs * P_runs) / s2)
+    run = (start.reshape(-1).cumsum(0) - 1).reshape(1, -1)  # [1, V * S] run of every map row
+    return Confidence(*(_expand_rows(x[None], run).reshape(V, H, W) for x in (P_runs, w_runs)))

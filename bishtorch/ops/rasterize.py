@@ -30,7 +30,12 @@ dtype ``T``, in the order written; ``M = world_to_cam[b, v]`` (cast to ``T``), `
    (``bits`` = the IEEE bit pattern as an int32, monotone for positive depths), i.e. nearest depth,
    ties to the smallest point index.
 
-Implementation: per-point quantities for all ``B V N`` (point, view) pairs; visible pairs are
+Backends: on CPU (float32 / float64) the default ``backend="auto"`` runs the numba kernel of
+:mod:`bishtorch.ops._rasterize_cpu` (a loop over views, each with its own z-buffer, vectorized over
+the pixels of sprite rows; see its docstring), elsewhere the torch implementation below. Both give the
+images of the definition.
+
+Torch implementation: per-point quantities for all ``B V N`` (point, view) pairs; visible pairs are
 bucketed by sprite size (rows and columns separately; for oriented disks the sprite is first
 tightened to the projected ellipse's bounding box plus a 1-pixel margin, which cannot change the
 result). Each bucket is processed in ``[KH, KW, S]`` fragment chunks (surfels innermost, separable
@@ -40,9 +45,11 @@ int64 buffer whose extra row and column absorb the window padding. A rejected fr
 exactly the empty value, so the index image is the buffer's low word. Surfels are drawn front layer
 first, and later layers skip surfels that a max-pyramid of the z-buffer proves hidden
 (``depth_passes``); both the tightening and this culling are exact. Tests:
-``tests/ops/test_rasterize.py`` (exact equality with the loop twin).
+``tests/ops/test_rasterize.py`` (exact equality with the loop twin, both backends).
 """
 
+import functools
+import importlib.util
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
@@ -138,6 +145,7 @@ def rasterize_surfels(
     depth_passes: int = 2,
     occlusion_tile: int = 8,
     num_workers: int = 1,
+    backend: str = "auto",
 ) -> Tensor:
     """Render index images of padded surfel clouds from many views at once.
 
@@ -164,6 +172,13 @@ def rasterize_surfels(
             z-buffer scatter is single-threaded in PyTorch). With more than one, torch's intra-op
             thread count is set to 1 for the duration of the call (a process-wide setting), then
             restored. Does not change the result.
+        backend: ``"torch"`` (the bucketed implementation described above; the one for CUDA),
+            ``"numba"`` (the CPU kernel :mod:`bishtorch.ops._rasterize_cpu`: float32 / float64 only,
+            inputs are copied to the CPU and the result back to their device; ``max_fragments``,
+            ``depth_passes``, ``occlusion_tile`` and ``num_workers`` do not apply; it renders the views
+            on ``torch.get_num_threads()`` threads) or
+            ``"auto"``: numba for float32 / float64 CPU tensors (when numba is installed), else torch.
+            All give the same images.
 
     Returns:
         ``[B, V, H, W]`` int64 index of the visible point in ``0..N-1``, ``-1`` where empty.
@@ -181,6 +196,14 @@ def rasterize_surfels(
     T, dev = points.dtype, points.device
     if not T.is_floating_point:
         raise TypeError("points must be floating point")
+    if backend not in ("auto", "torch", "numba"):
+        raise ValueError(f"unknown backend {backend!r} (expected 'auto', 'torch' or 'numba')")
+    numba_ok = T in (torch.float32, torch.float64)
+    if backend == "numba" and not numba_ok:
+        raise TypeError(f"the numba backend needs float32 or float64 points, not {T}")
+    if backend == "numba" or (backend == "auto" and numba_ok and dev.type == "cpu" and _have_numba()):
+        return _rasterize_numba(points, normals, radii, lengths, world_to_cam, W, focal, near, far, oriented,
+                                cull_backfaces, normal_eps, max_radius_px)
     BV, W1 = B * V, W + 1
     HW1 = (H + 1) * W1
 
@@ -327,6 +350,33 @@ def rasterize_surfels(
     # empty pixels hold _EMPTY, whose low word is -1 as an int32: the low word is the answer
     low = buf.view(torch.int32).view(BV, H + 1, W1, 2)[:, :H, :W, 0 if _LITTLE_ENDIAN else 1]
     return low.to(torch.int64).reshape(B, V, H, W)
+
+
+@functools.cache
+def _have_numba() -> bool:
+    return importlib.util.find_spec("numba") is not None
+
+
+def _rasterize_numba(points, normals, radii, lengths, world_to_cam, W, focal, near, far, oriented, cull_backfaces,
+                     normal_eps, max_radius_px) -> Tensor:
+    """``backend="numba"``: the CPU kernel of :mod:`bishtorch.ops._rasterize_cpu` (same images)."""
+    from bishtorch.ops import _rasterize_cpu
+
+    B, N, _ = points.shape
+    V = world_to_cam.shape[1]
+    T, cpu = points.dtype, torch.device("cpu")
+
+    def arr(t, dtype):
+        return t.detach().to(device=cpu, dtype=dtype).contiguous().numpy()
+
+    lengths_np = arr(lengths.reshape(B), torch.int64).clip(0, N)
+    per_cloud = [arr(_per_cloud(v, B, T, cpu).reshape(B), T) for v in (near, far, normal_eps)]
+    out = torch.empty((B, V, W, W), dtype=torch.int64)
+    _rasterize_cpu.rasterize_views(arr(points, T), arr(normals, T), arr(radii, T), lengths_np,
+                                   arr(world_to_cam, T), W, float(focal), *per_cloud, oriented=oriented,
+                                   cull_backfaces=cull_backfaces, max_radius_px=float(max_radius_px),
+                                   out=out.numpy(), num_threads=torch.get_num_threads())
+    return out.to(points.device)
 
 
 def _draw_worker(ctx: dict, w: int, start: int, layer_counts: list[int], v_lo: int, v_hi: int) -> None:

@@ -140,22 +140,41 @@ def slab_dp_backtrack(C: Tensor, m: int, n: int) -> list[tuple[int, int]]:
     Returns:
         list of ``(test slab, bank slab)``; empty when ``m == 0`` or ``n == 0``.
     """
-    if m == 0 or n == 0:
-        return []
-    T = slab_dp_table(torch.as_tensor(C)).tolist()
+    pairs = slab_dp_backtrack_batch(torch.as_tensor(C)[None], m, n)[0].tolist()
+    return [(i, j) for i, j in pairs if i >= 0]
+
+
+def slab_dp_backtrack_batch(C: Tensor, m, n) -> Tensor:
+    """:func:`slab_dp_backtrack` for a batch of DPs, all walks stepped together (``Kt`` tensor steps).
+
+    Args:
+        C: ``[*, Kt, Kd]`` integer slab costs.
+        m, n: ``[*]`` (or scalar) valid slab counts.
+
+    Returns:
+        ``[*, P, 2]`` int64 pairs (test slab, bank slab) in the code's order, ``-1`` padded; ``P`` is the
+        longest list (at least 1).
+    """
+    C = torch.as_tensor(C)
+    lead, (Kt, Kd) = C.shape[:-2], C.shape[-2:]
+    device = C.device
+    m = torch.as_tensor(m, device=device).to(torch.int64).expand(lead).reshape(-1)
+    n = torch.as_tensor(n, device=device).to(torch.int64).expand(lead).reshape(-1)
+    if Kt == 0 or Kd == 0:  # no slabs at all: every list is empty
+        return torch.full((*lead, 1, 2), -1, dtype=torch.int64, device=device)
+    T = slab_dp_table(C).reshape(-1, Kt * Kd)  # [B, Kt * Kd]
+    out = torch.full((T.shape[0], Kt + 1, 2), -1, dtype=torch.int64, device=device)
     i, j = m - 1, n - 1
-    pairs = []
-    while True:
-        pairs.append((i, j))
-        if i == 0:
-            break
-        if j == 0:
-            i -= 1
-        elif j >= i or T[i - 1][j] > T[i - 1][j - 1]:
-            i, j = i - 1, j - 1
-        else:
-            i -= 1
-        if i == 0 and j == 0:
-            break
-    pairs.append((0, 0))
-    return pairs
+    active = (m > 0) & (n > 0)
+    origin = torch.zeros(2, dtype=torch.int64, device=device)
+    for s in range(Kt):  # one listed cell per step; i drops by one every step
+        out[:, s] = torch.where(active[:, None], torch.stack([i, j], -1), out[:, s])
+        up = (i - 1).clamp(min=0) * Kd
+        stay = T.gather(1, (up + j.clamp(min=0))[:, None]) <= T.gather(1, (up + (j - 1).clamp(min=0))[:, None])
+        diag = (j > 0) & ((j >= i) | ~stay[:, 0])
+        i, j = i - 1, j - diag.to(torch.int64)
+        done = active & ((i < 0) | ((i == 0) & (j == 0)))  # listed a row-0 cell, or stepped onto (0, 0)
+        out[:, s + 1] = torch.where(done[:, None], origin, out[:, s + 1])
+        active &= ~done
+    P = max(1, int((out[..., 0] >= 0).sum(1).max())) if out.shape[0] else 1
+    return out[:, :P].reshape(*lead, P, 2)

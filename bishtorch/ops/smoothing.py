@@ -33,7 +33,8 @@ class KnnGraph(NamedTuple):
 
 
 def knn_graph(points: Tensor, k: int = 50, chunk: int = 1024) -> KnnGraph:
-    """Exact kNN (self included) in float64: a k-d tree on CPU (scipy), chunked brute force elsewhere.
+    """Exact kNN (self included) in float64: a k-d tree on CPU (scipy, torch's thread count), chunked brute force
+    elsewhere.
 
     Args:
         points: ``[N, 3]`` float.
@@ -46,7 +47,7 @@ def knn_graph(points: Tensor, k: int = 50, chunk: int = 1024) -> KnnGraph:
         from scipy.spatial import cKDTree
 
         pn = points.detach().double().numpy()
-        d, i = cKDTree(pn).query(pn, k=k)
+        d, i = cKDTree(pn).query(pn, k=k, workers=torch.get_num_threads())  # queries are independent: same result
         d, i = np.asarray(d).reshape(N, k), np.asarray(i).reshape(N, k)
         return KnnGraph(torch.from_numpy(i).long(), torch.from_numpy(d * d))
     p = points.double()

@@ -18,6 +18,9 @@ so the winning block of a pixel is separable: each row takes the covering datase
 (by first position) and each column likewise. Hence a row map ``[V, H]`` and a column map ``[V, W]`` are exact.
 
 Pairs are ``[V, P, 2]`` integer tensors (test slab, dataset slab), ``-1`` padded, in the code's order.
+
+Implementations (``backend``): tensor code for any device, and numba kernels (:mod:`bishtorch.ops._transfer_cpu`),
+the default for CPU tensors, that walk the search table of each background cell only up to its hit.
 """
 
 import math
@@ -28,6 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.structures import Slabs
 
 MODES = ("fidelity", "clean")
@@ -95,10 +99,9 @@ def axis_map(test: Slabs, data: Slabs, pairs: Tensor, size: int) -> Tensor:
     first = torch.where(hit, pos, big).amin(1)  # [V, Kd]
     used = hit.any(1)  # [V, Kd]
     idx = torch.arange(size, device=device)  # [S]
-    cover = used[:, :, None] & (idx >= rs[:, :, None]) & (idx <= re[:, :, None])  # [V, Kd, S]
-    score = torch.where(cover, first[:, :, None], -1)
-    win = score.argmax(1)  # [V, S]
-    covered = cover.any(1)
+    cover = used[:, None, :] & (idx[:, None] >= rs[:, None, :]) & (idx[:, None] <= re[:, None, :])  # [V, S, Kd]
+    win = torch.where(cover, first[:, None, :], -1).argmax(-1)  # [V, S] (last-axis reductions are the fast ones)
+    covered = cover.any(-1)
     # float32 arithmetic of the code
     f = torch.float32
     s = torch.gather(torch.where(used, rs, 0), 1, win).to(f)  # [V, S]
@@ -161,53 +164,81 @@ def _offset_table(kind: str, H: int, W: int) -> np.ndarray:
     return np.stack([dr[keep][order], dc[keep][order]], -1).astype(np.int64)
 
 
-def _first_hit(
-    fg: Tensor, view: Tensor, ii: Tensor, jj: Tensor, offsets: Tensor, budget: int = 1 << 22
-) -> tuple[Tensor, Tensor]:
-    """First in-image foreground candidate ``(ii, jj) + offsets[t]`` in table order, for every query.
+def _search_torch(
+    lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, offsets: Tensor, budget: int = 1 << 22
+) -> Tensor:
+    """Label of the first in-image foreground candidate ``(ii, jj) + offsets[t]`` in table order, for every query.
 
-    The images are zero-padded by the largest offset of the current chunk, so a candidate outside the image
-    reads padding (never foreground: skipped) and each candidate costs one add and one gather.
+    Candidates are evaluated in chunks of growing size for the unresolved queries. The foreground mask is
+    zero-padded by the largest offset of the current chunk, so a candidate outside the image reads padding (never
+    foreground: skipped) and each candidate costs one add and one gather.
 
     Args:
-        fg: ``[V, H, W]`` bool foreground.
+        lab: ``[V, H, W]`` integer label images, ``-1`` = background.
         view, ii, jj: ``[Q]`` int64 query view, row, column (may lie off the image).
-        offsets: ``[T, 2]`` int64 candidate offsets in search order.
+        offsets: ``[T, 2]`` int64 candidate offsets (d_row, d_col) in search order.
         budget: max candidates evaluated at once (memory bound).
 
     Returns:
-        ``(row, col)`` each ``[Q]`` int64, ``-1`` where no candidate hits.
+        ``[Q]`` int64 labels, ``-1`` where no candidate hits.
     """
-    V, H, W = fg.shape
+    V, H, W = lab.shape
     Q, T = ii.numel(), offsets.shape[0]
-    out_r = torch.full((Q,), -1, dtype=torch.long, device=fg.device)
-    out_c = out_r.clone()
-    todo = torch.arange(Q, device=fg.device)
+    hit_t = torch.full((Q,), -1, dtype=torch.long, device=lab.device)  # table index of the first hit
+    todo = torch.arange(Q, device=lab.device)
     # margin for queries off the image (float rounding can map to row H or column W)
     qmargin = 1 + int(torch.clamp(torch.cat([-ii, ii - (H - 1), -jj, jj - (W - 1)]), min=0).max()) if Q else 1
-    t0, step, pad, flat = 0, 360, -1, None
+    fg = lab >= 0
+    t0, step, pad = 0, 16, -1
     while todo.numel() > 0 and t0 < T:
-        step = max(1, min(step, budget // max(1, todo.numel())))
-        off = offsets[t0 : t0 + step]  # [S, 2]
+        S = max(1, min(step, budget // todo.numel()))
+        off = offsets[t0 : t0 + S]  # [S, 2]
         need = int(off.abs().max()) + qmargin
         if need > pad:
             pad = min(2 * need, int(offsets.abs().max()) + qmargin)
             Hp, Wp = H + 2 * pad, W + 2 * pad
             flat = torch.nn.functional.pad(fg, (pad, pad, pad, pad)).reshape(-1)  # [V * Hp * Wp]
-        base = view[todo] * (Hp * Wp) + (ii[todo] + pad) * Wp + (jj[todo] + pad)  # [q]
-        hit = flat[base[:, None] + (off[:, 0] * Wp + off[:, 1])[None, :]]  # [q, S]
-        found = hit.any(1)
-        k = hit[found].to(torch.uint8).argmax(1)  # first hit
-        sel = todo[found]
-        out_r[sel] = ii[sel] + off[k, 0]
-        out_c[sel] = jj[sel] + off[k, 1]
+            base = view * (Hp * Wp) + (ii + pad) * Wp + (jj + pad)  # [Q]
+        hit = flat[base[todo, None] + (off[:, 0] * Wp + off[:, 1])[None, :]]  # [q, S]
+        k = hit.to(torch.uint8).argmax(1)  # first hit (or 0 where none)
+        found = hit.gather(1, k[:, None])[:, 0]
+        hit_t[todo[found]] = t0 + k[found]
         todo = todo[~found]
         t0 += off.shape[0]
         step *= 2
-    return out_r, out_c
+    t = hit_t.clamp(min=0)
+    r, c = (ii + offsets[t, 0]).clamp(0, H - 1), (jj + offsets[t, 1]).clamp(0, W - 1)
+    return torch.where(hit_t >= 0, lab[view, r, c].long(), -1)
 
 
-def fill_background(data_lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, mode: str = "fidelity") -> Tensor:
+def _search_table(mode: str, H: int, W: int, device) -> Tensor:
+    """``[T, 2]`` candidate offsets of ``mode``'s background search (spiral or nearest first)."""
+    return torch.as_tensor(_offset_table("spiral" if mode == "fidelity" else "nearest", H, W), device=device)
+
+
+@lru_cache(maxsize=8)
+def _search_columns(mode: str, H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(d_row, d_col)`` contiguous ``[T]`` columns of :func:`_search_table` (numba kernels)."""
+    tab = _search_table(mode, H, W, "cpu").numpy()
+    return np.ascontiguousarray(tab[:, 0]), np.ascontiguousarray(tab[:, 1])
+
+
+def _fill_labels(data_lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, mode: str, backend: str) -> Tensor:
+    """:func:`fill_background` of distinct queries (no deduplication)."""
+    _, H, W = data_lab.shape
+    if not use_numba(backend, data_lab.device):
+        return _search_torch(data_lab, view, ii, jj, _search_table(mode, H, W, data_lab.device))
+    from bishtorch.ops._transfer_cpu import first_hit_labels
+
+    out = torch.empty(ii.shape, dtype=torch.long)
+    first_hit_labels(to_numpy(data_lab), to_numpy(view.long()), to_numpy(ii.long()), to_numpy(jj.long()),
+                     *_search_columns(mode, H, W), out.numpy())
+    return out.to(data_lab.device)
+
+
+def fill_background(
+    data_lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, mode: str = "fidelity", backend: str = "auto"
+) -> Tensor:
     """Label of the foreground pixel that replaces dataset background pixel ``(ii, jj)``.
 
     Args:
@@ -215,6 +246,9 @@ def fill_background(data_lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, mode
         view, ii, jj: ``[Q]`` int64 queries (view index, row, column); may lie outside the image.
         mode: ``"fidelity"`` (the code's spiral, out-of-image candidates skipped) or ``"clean"`` (exact nearest
             foreground pixel, ties by smallest flat index).
+        backend: ``"torch"`` (chunked tensor search, any device), ``"numba"`` (a per-query loop that stops at the
+            hit, :mod:`bishtorch.ops._transfer_cpu`; inputs go through the CPU) or ``"auto"`` (numba for CPU
+            tensors when it is installed). All give the same labels.
 
     Returns:
         ``[Q]`` int64 labels, ``-1`` if the image has no foreground.
@@ -230,12 +264,7 @@ def fill_background(data_lab: Tensor, view: Tensor, ii: Tensor, jj: Tensor, mode
     rest = uniq // (3 * W)
     ui = rest % (3 * H) - H
     uv = rest // (3 * H)
-    table = torch.as_tensor(
-        _offset_table("spiral" if mode == "fidelity" else "nearest", H, W), device=data_lab.device
-    )
-    r, c = _first_hit(data_lab >= 0, uv, ui, uj, table)
-    lab = torch.where(r >= 0, data_lab[uv, r.clamp(min=0), c.clamp(min=0)].long(), -1)
-    return lab[inv]
+    return _fill_labels(data_lab, uv, ui, uj, mode, backend)[inv]
 
 
 def nearest_foreground_labels(data_lab: Tensor) -> Tensor:
@@ -257,9 +286,17 @@ def nearest_foreground_labels(data_lab: Tensor) -> Tensor:
 
 
 def transfer_labels(
-    test_sil: Tensor, data_lab: Tensor, pmap: PixelMap, mode: str = "fidelity", filled: Tensor | None = None
+    test_sil: Tensor,
+    data_lab: Tensor,
+    pmap: PixelMap,
+    mode: str = "fidelity",
+    filled: Tensor | None = None,
+    backend: str = "auto",
 ) -> Tensor:
     """Transfer labels of the matched dataset images to the test foreground pixels.
+
+    Every pixel reads its dataset cell through the separable map (a row copy, then a gather along the columns);
+    the distinct background cells hit by test foreground are filled once.
 
     Args:
         test_sil: ``[V, H, W]`` bool test silhouettes (True = foreground).
@@ -267,6 +304,9 @@ def transfer_labels(
         pmap: :class:`PixelMap` from :func:`pixel_map`.
         mode: ``"fidelity"`` or ``"clean"`` (background fill rule, see module docstring).
         filled: optional ``[V, H, W]`` precomputed fill (``nearest_foreground_labels``), clean mode only.
+        backend: ``"torch"`` (the tensor code below), ``"numba"`` (one pass over the pixels,
+            :mod:`bishtorch.ops._transfer_cpu`; inputs go through the CPU) or ``"auto"`` (numba for CPU tensors
+            when it is installed). All give the same labels.
 
     Returns:
         ``[V, H, W]`` int64 labels: ``>= 0`` transferred label, ``-1`` test background or test foreground not
@@ -274,18 +314,42 @@ def transfer_labels(
     """
     _check_mode(mode)
     V, H, W = test_sil.shape
-    ii = pmap.rowmap[:, :, None].expand(V, H, W)  # [V, H, W]
-    jj = pmap.colmap[:, None, :].expand(V, H, W)
-    write = test_sil & (ii >= 0) & (jj >= 0)
-    inside = (ii < H) & (jj < W)
-    v_idx = torch.arange(V, device=test_sil.device)[:, None, None].expand(V, H, W)
-    lab = torch.full((V, H, W), -1, dtype=torch.long, device=test_sil.device)
-    src = write & inside
-    lab[src] = data_lab[v_idx[src], ii[src], jj[src]].long()
+    device = test_sil.device
+    ii, jj = pmap.rowmap, pmap.colmap  # [V, H], [V, W]
+    use_filled = filled is not None and mode == "clean"
+    if V == 0:
+        return torch.empty(0, H, W, dtype=torch.long, device=device)
+    if use_numba(backend, device):
+        from bishtorch.ops._transfer_cpu import transfer_pixels
+
+        out = torch.empty(V, H, W, dtype=torch.long)
+        lab = to_numpy(data_lab)
+        transfer_pixels(to_numpy(test_sil.bool()), lab, to_numpy(filled) if use_filled else lab, use_filled,
+                        to_numpy(ii.long()), to_numpy(jj.long()), *_search_columns(mode, *data_lab.shape[1:]),
+                        out.numpy())
+        return out.to(device)
+    # dataset cells: the image plus the background rows / columns past it that float rounding can reach
+    Hg, Wg = max(H, int(ii.max()) + 1), max(W, int(jj.max()) + 1)
+    grid = data_lab.new_full((V, Hg, Wg), -1)
+    grid[:, :H, :W] = data_lab
+    rows = (ii.clamp(min=0) + Hg * torch.arange(V, device=device)[:, None]).reshape(-1)
+    lab = grid.reshape(V * Hg, Wg).index_select(0, rows).reshape(V, H, Wg)
+    lab = lab.gather(2, jj.clamp(min=0)[:, None, :].expand(V, H, W))  # [V, H, W] label of the mapped cell
+    write = test_sil & (ii >= 0)[:, :, None] & (jj >= 0)[:, None, :]
     need = write & (lab < 0)  # mapped to background
-    if filled is not None and mode == "clean":
-        lab[need & inside] = filled[v_idx[need & inside], ii[need & inside], jj[need & inside]].long()
-        need = need & ~inside
     if need.any():
-        lab[need] = fill_background(data_lab, v_idx[need], ii[need], jj[need], mode)
-    return lab
+        v, i, j = torch.nonzero(need, as_tuple=True)
+        key = (v * Hg + ii[v, i]) * Wg + jj[v, j]  # [P] flat cell of each pixel to fill
+        cells = torch.zeros(V * Hg * Wg, dtype=torch.bool, device=device)
+        cells[key] = True
+        cells = torch.nonzero(cells)[:, 0]  # [U] distinct cells, sorted
+        cv, cr, cc = cells // (Hg * Wg), cells // Wg % Hg, cells % Wg
+        if use_filled:  # in-image cells read the precomputed fill, the others are searched
+            inside = (cr < H) & (cc < W)
+            fill = torch.empty_like(cells)
+            fill[inside] = filled[cv[inside], cr[inside], cc[inside]].long()
+            fill[~inside] = _fill_labels(data_lab, cv[~inside], cr[~inside], cc[~inside], mode, backend)
+        else:
+            fill = _fill_labels(data_lab, cv, cr, cc, mode, backend)
+        lab[v, i, j] = fill[torch.searchsorted(cells, key)].to(lab.dtype)
+    return lab.masked_fill_(~write, -1).long()

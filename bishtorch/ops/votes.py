@@ -7,7 +7,8 @@ by the global sum of the counted weights.
 
 Ties of the arg-max go to the label that was voted first (the code's ``std::sort`` kept first-voted-first).
 Votes are added view by view in ``order`` (the code's ``matched_order``), pixels in row-major order, so the
-first-vote time of a (point, label) is ``rank(view) * H * W + flat pixel index``. Accumulation is in float64.
+first-vote time of a (point, label) is ``rank(view) * H * W + flat pixel index``. Accumulation is in float64,
+in pixel memory order on CPU (torch's serial ``index_add_``, or the numba kernel :mod:`bishtorch.ops._votes_cpu`).
 
 Points without any vote take the label of the nearest voted point (3-D Euclidean, ties by smallest index).
 """
@@ -16,6 +17,8 @@ from typing import NamedTuple
 
 import torch
 from torch import Tensor
+
+from bishtorch.ops._backend import to_numpy, use_numba
 
 MODES = ("fidelity", "clean")
 
@@ -44,6 +47,7 @@ def accumulate_votes(
     num_labels: int,
     order: Tensor | None = None,
     mode: str = "fidelity",
+    backend: str = "auto",
 ) -> Votes:
     """Scatter-add the per-pixel weights into per-point label votes.
 
@@ -55,6 +59,9 @@ def accumulate_votes(
         num_labels: ``L`` (labels are ``0..L-1``).
         order: ``[V]`` view indices in the order votes are added (default ``0..V-1``); only tie-breaking uses it.
         mode: ``"fidelity"`` (white is class ``L``) or ``"clean"`` (white skipped).
+        backend: ``"torch"`` (scatter ops, any device), ``"numba"`` (one pass over the pixels,
+            :mod:`bishtorch.ops._votes_cpu`; inputs go through the CPU) or ``"auto"`` (numba for CPU tensors when
+            it is installed). The same votes (CPU sums in pixel order).
 
     Returns:
         :class:`Votes`.
@@ -63,25 +70,36 @@ def accumulate_votes(
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     V, H, W = index.shape
     device = index.device
-    L1 = num_labels + 1
+    L1, HW = num_labels + 1, H * W
     if order is None:
         order = torch.arange(V, device=device)
     rank = torch.empty(V, dtype=torch.long, device=device)
     rank[order.long()] = torch.arange(V, device=device)
-    keep = index >= 0
-    if mode == "clean":
-        keep = keep & (labels >= 0)
-    col = torch.where(labels >= 0, labels.long(), num_labels)  # [V, H, W]
-    time = rank[:, None, None] * (H * W) + torch.arange(H * W, device=device).reshape(1, H, W)
-    key = index.long()[keep] * L1 + col[keep]  # [Q]
-    w = weights[keep].double()
-    votes = torch.zeros(num_points * L1, dtype=torch.float64, device=device).index_add_(0, key, w)
-    count = torch.zeros(num_points * L1, dtype=torch.long, device=device).index_add_(
-        0, key, torch.ones_like(key)
-    )
     big = torch.iinfo(torch.long).max
-    first = torch.full((num_points * L1,), big, dtype=torch.long, device=device)
-    first = first.scatter_reduce(0, key, time[keep], reduce="amin")
+    if use_numba(backend, device):
+        from bishtorch.ops._votes_cpu import accumulate
+
+        votes = torch.zeros(num_points * L1, dtype=torch.float64)
+        count = torch.zeros(num_points * L1, dtype=torch.long)
+        first = torch.full((num_points * L1,), big, dtype=torch.long)
+        kept = torch.empty(V * HW, dtype=torch.float64)
+        n = accumulate(to_numpy(index.reshape(V, HW)), to_numpy(labels.reshape(V, HW)),
+                       to_numpy(weights.reshape(V, HW)), to_numpy(rank), num_labels, mode == "clean", votes.numpy(),
+                       count.numpy(), first.numpy(), kept.numpy())
+        votes, count, first, w = (t.to(device) for t in (votes, count, first, kept[:n]))
+    else:
+        keep = index >= 0
+        if mode == "clean":
+            keep = keep & (labels >= 0)
+        pix = torch.nonzero(keep.reshape(-1))[:, 0]  # [Q] counted pixels in memory order
+        lab = labels.reshape(-1)[pix].long()
+        key = index.reshape(-1)[pix].long() * L1 + torch.where(lab >= 0, lab, num_labels)
+        w = weights.reshape(-1)[pix].double()
+        votes = torch.zeros(num_points * L1, dtype=torch.float64, device=device).index_add_(0, key, w)
+        count = torch.bincount(key, minlength=num_points * L1)
+        time = rank[pix // HW] * HW + pix % HW  # first-vote time of each pixel
+        first = torch.full((num_points * L1,), big, dtype=torch.long, device=device)
+        first = first.scatter_reduce_(0, key, time, reduce="amin")
     first = torch.where(count > 0, first, -1)
     total = w.sum()
     norm = votes / total if total > 0 else votes
@@ -146,17 +164,18 @@ def vote_labels(
     num_labels: int,
     order: Tensor | None = None,
     mode: str = "fidelity",
+    backend: str = "auto",
 ) -> tuple[Tensor, Votes, Tensor]:
     """Votes, arg-max and 1-NN fill in one call (the code's ``-LABELED`` cloud).
 
     Args:
         points: ``[N, 3]`` test cloud.
-        index, labels, weights, order, mode: as in :func:`accumulate_votes`.
+        index, labels, weights, order, mode, backend: as in :func:`accumulate_votes`.
         num_labels: ``L``.
 
     Returns:
         ``(point_labels [N] int64, votes, voted [N] bool)``.
     """
-    v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode)
+    v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode, backend)
     lab, voted = argmax_votes(v)
     return fill_unvoted(points, lab, voted), v, voted

@@ -115,13 +115,15 @@ class ImageBank:
     # --- building --------------------------------------------------------------------------------------------
     @classmethod
     def build(cls, clouds: list[SurfelCloud], views: ViewsCfg, render: RenderCfg, cfg: BankCfg = BankCfg(),
-              progress: bool = False) -> "ImageBank":
+              progress: bool = False, prototypes: bool = True) -> "ImageBank":
         """Render, cut and index labelled clouds; choose prototypes per category.
 
         Args:
             clouds: labelled clouds (labels in their category's label ids); all on one device.
             views, render, cfg: settings (stored in the bank).
             progress: show progress bars.
+            prototypes: choose the prototypes (else left empty, for :meth:`subset` and
+                :meth:`choose_prototypes` later).
         """
         if not clouds:
             raise ValueError("ImageBank.build: no labelled clouds")
@@ -132,24 +134,13 @@ class ImageBank:
                 raise ValueError(f"ImageBank.build: cloud {c.name} has non-finite coordinates")
         order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
         clouds = [clouds[i] for i in order]
-        names = [c.name for c in clouds]
-        if len(set(names)) != len(names):
-            raise ValueError("ImageBank.build: object names must be unique")
-        categories = sorted({c.category for c in clouds})
-        label_names = {}
-        for c in clouds:
-            if label_names.setdefault(c.category, c.label_names) != c.label_names:
-                raise ValueError(f"ImageBank.build: {c.name} has labels {c.label_names}, other {c.category} "
-                                 f"objects have {label_names[c.category]}")
         lab_chunks, sh, sv = [], [], []
         bar = tqdm(total=len(clouds), desc="bank", unit="cloud", disable=not progress)
         for lo in range(0, len(clouds), cfg.batch_clouds):
             part = clouds[lo:lo + cfg.batch_clouds]
             batch = CloudBatch.from_clouds(part)
-            res = render_views(batch, views, render)
-            lab = label_images(res.index, batch.labels)                    # [b, V, H, W]
-            b, V, H, W = lab.shape
-            lab = lab.reshape(b * V, H, W)
+            lab = label_images(render_views(batch, views, render).index, batch.labels)      # [b, V, H, W]
+            lab = lab.flatten(0, 1)
             h, v = cut_slabs_hv(lab >= 0, cfg.k_data, cfg.mode)
             lab_chunks.append(lab.to(torch.int8))
             sh.append(h)
@@ -157,35 +148,100 @@ class ImageBank:
             bar.update(len(part))
         bar.close()
         cat_slabs = lambda parts: Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))  # noqa: E731
-        labels = torch.cat(lab_chunks, 0)
+        bank = cls.from_parts(clouds, torch.cat(lab_chunks, 0), cat_slabs(sh), cat_slabs(sv), views, render, cfg)
+        if prototypes:
+            bank.prototypes = bank.choose_prototypes(cfg.k_proto, cfg.proto_seed, cfg.mode, progress)
+        return bank
+
+    @classmethod
+    def from_parts(cls, clouds: list[SurfelCloud], labels: Tensor, slabs_h: Slabs, slabs_v: Slabs,
+                   views: ViewsCfg, render: RenderCfg, cfg: BankCfg) -> "ImageBank":
+        """Index already rendered and cut views (prototypes not chosen).
+
+        Args:
+            clouds: ``O`` labelled clouds sorted by (category, name).
+            labels: ``[O * V, H, W]`` int8 label images, object-major.
+            slabs_h, slabs_v: their ``K_d`` slabs ``[O * V, K_d]``.
+        """
+        names = [c.name for c in clouds]
+        if names != [c.name for c in sorted(clouds, key=lambda c: (c.category, c.name))]:
+            raise ValueError("ImageBank.from_parts: clouds must be sorted by (category, name)")
+        if len(set(names)) != len(names):
+            raise ValueError("ImageBank: object names must be unique")
+        categories = sorted({c.category for c in clouds})
+        label_names = {}
+        for c in clouds:
+            if label_names.setdefault(c.category, c.label_names) != c.label_names:
+                raise ValueError(f"ImageBank: {c.name} has labels {c.label_names}, other {c.category} "
+                                 f"objects have {label_names[c.category]}")
+        if labels.shape[0] % len(clouds):
+            raise ValueError(f"ImageBank.from_parts: {labels.shape[0]} images for {len(clouds)} clouds")
         V = labels.shape[0] // len(clouds)
         dev = labels.device
-        bank = cls(
+        return cls(
             categories=categories, label_names=label_names, object_names=names,
             object_category=torch.tensor([categories.index(c.category) for c in clouds], device=dev),
             image_object=torch.arange(len(clouds), device=dev).repeat_interleave(V),
             image_view=torch.arange(V, device=dev).repeat(len(clouds)),
-            labels=labels, slabs_h=cat_slabs(sh), slabs_v=cat_slabs(sv), prototypes=[],
+            labels=labels, slabs_h=slabs_h, slabs_v=slabs_v, prototypes=[],
             settings=_settings(views, render, cfg), checksums=[cloud_checksum(c) for c in clouds],
         )
-        bank.prototypes = bank.choose_prototypes(cfg.k_proto, cfg.proto_seed, cfg.mode, progress)
-        return bank
 
-    def choose_prototypes(self, k: int, seed: int, mode: str, progress: bool = False) -> list[list[int]]:
-        """k-medoids on the object-to-object BiSH_s distance within each category (bish_spec.md 7.2)."""
+    def object_distances(self, mode: str, progress: bool = False) -> list[Tensor]:
+        """Object-to-object BiSH_s distances within each category (bish_spec.md 7.2).
+
+        Returns:
+            per category ``c``, an ``[O_c, O_c]`` float64 matrix over its objects in bank order.
+        """
         out = []
-        for c in tqdm(range(len(self.categories)), desc="prototypes", disable=not progress):
+        for c in tqdm(range(len(self.categories)), desc="object distances", disable=not progress):
             idx = self.category_images(c)
             objs = torch.unique(self.image_object[idx])
-            if len(objs) <= k:
-                out.append(objs.tolist())
-                continue
             h, v = prepare_slabs(select_slabs(self.slabs_h, idx)), prepare_slabs(select_slabs(self.slabs_v, idx))
             D = image_distance(h, v, h, v, mode).D                      # [m, m], both cut with K_d
-            local = torch.searchsorted(objs, self.image_object[idx])
-            M = object_distance_matrix(D, local, len(objs))
-            out.append([int(objs[i]) for i in kmedoids(M, k, seed)])
+            out.append(object_distance_matrix(D, torch.searchsorted(objs, self.image_object[idx]), len(objs)))
         return out
+
+    def choose_prototypes(self, k: int, seed: int, mode: str, progress: bool = False,
+                          object_dist: list[Tensor] | None = None) -> list[list[int]]:
+        """k-medoids on the object-to-object BiSH_s distance within each category (bish_spec.md 7.2).
+
+        Args:
+            object_dist: the output of :meth:`object_distances`, when already computed.
+        """
+        dist = self.object_distances(mode, progress) if object_dist is None else object_dist
+        out = []
+        for c, M in enumerate(dist):
+            objs = torch.nonzero(self.object_category.cpu() == c).flatten()
+            out.append(objs.tolist() if len(objs) <= k else [int(objs[i]) for i in kmedoids(M, k, seed)])
+        return out
+
+    def subset(self, objects) -> "ImageBank":
+        """The bank of some of its objects (as if built from those clouds alone, prototypes not chosen).
+
+        Args:
+            objects: object indices (any order; the result keeps bank order).
+        """
+        keep = torch.unique(torch.as_tensor(objects, dtype=torch.long).cpu())
+        if len(keep) == 0 or int(keep[0]) < 0 or int(keep[-1]) >= len(self.object_names):
+            raise IndexError(f"ImageBank.subset: object indices must be in [0, {len(self.object_names)})")
+        dev = self.labels.device
+        cats_kept = torch.unique(self.object_category.cpu()[keep])
+        categories = [self.categories[int(c)] for c in cats_kept]
+        new_cat = torch.full((len(self.categories),), -1, dtype=torch.long)
+        new_cat[cats_kept] = torch.arange(len(cats_kept))
+        new_obj = torch.full((len(self.object_names),), -1, dtype=torch.long)
+        new_obj[keep] = torch.arange(len(keep))
+        images = torch.nonzero(torch.isin(self.image_object, keep.to(dev))).flatten()
+        return ImageBank(
+            categories=categories, label_names={c: self.label_names[c] for c in categories},
+            object_names=[self.object_names[int(o)] for o in keep],
+            object_category=new_cat[self.object_category.cpu()[keep]].to(dev),
+            image_object=new_obj.to(dev)[self.image_object[images]], image_view=self.image_view[images],
+            labels=self.labels[images], slabs_h=select_slabs(self.slabs_h, images),
+            slabs_v=select_slabs(self.slabs_v, images), prototypes=[], settings=dict(self.settings),
+            checksums=[self.checksums[int(o)] for o in keep],
+        )
 
     # --- persistence -----------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

@@ -4,8 +4,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.ops.confidence import slab_cost_matrix
-from bishtorch.ops.slab_dp import slab_dp, slab_dp_backtrack
-from bishtorch.ops.transfer import pairs_to_tensor
+from bishtorch.ops.slab_dp import slab_dp, slab_dp_backtrack_batch
 from bishtorch.structures import Slabs
 
 
@@ -29,21 +28,19 @@ def argmin_first(D: Tensor, rank: Tensor | None = None) -> Tensor:
     return (D.long() * M + r).argmin(-1)
 
 
-def matched_pairs(test: Slabs, bank: Slabs) -> tuple[Tensor, Tensor]:
+def matched_pairs(test: Slabs, bank: Slabs, C: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """Back-tracked slab pairs of ``V`` (test image, matched bank image) pairs, one direction.
 
     Args:
         test: test slabs ``[V, Kt]``.
         bank: the matched bank slabs ``[V, Kd]`` (one per test image).
+        C: optional ``[V, Kt, Kd]`` :func:`slab_cost_matrix` of the pairs (computed when omitted).
 
     Returns:
         ``pairs [V, P, 2]`` (-1 padded, the released code's order) and DP costs ``[V]``.
     """
-    C = slab_cost_matrix(test, bank)                                   # [V, Kt, Kd]
-    V = C.shape[0]
-    cost = slab_dp(C, test.n, bank.n)
-    lists = [slab_dp_backtrack(C[v].cpu(), int(test.n[v]), int(bank.n[v])) for v in range(V)]
-    return pairs_to_tensor(lists, device=C.device), cost
+    C = slab_cost_matrix(test, bank) if C is None else C
+    return slab_dp_backtrack_batch(C, test.n, bank.n), slab_dp(C, test.n, bank.n)
 
 
 def category_scores(D: Tensor, category_of_image: Tensor, num_categories: int,

@@ -119,15 +119,24 @@ class BishSegmenter:
             if not torch.isfinite(c.points).all():
                 raise ValueError(f"cloud {c.name}: non-finite point coordinates")
         batch = CloudBatch.from_clouds(clouds)
-        res = render_views(batch, self.cfg.views, self.cfg.render)
-        B, V, H, W = res.index.shape
-        valid = torch.ones(B, V, dtype=torch.bool, device=res.index.device)
+        index = render_views(batch, self.cfg.views, self.cfg.render).index
+        B, V, H, W = index.shape
+        h, v = cut_slabs_hv((index >= 0).reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
+        return self.test_views(index, h, v, views)
+
+    def test_views(self, index: Tensor, slabs_h, slabs_v, views: Tensor | None = None) -> TestViews:
+        """Test views from rendered index images and their ``k_test`` slabs.
+
+        Args:
+            index: ``[B, V, H, W]`` index images (-1 background).
+            slabs_h, slabs_v: their slabs ``[B * V, K_t]`` (:class:`Slabs` or prepared).
+            views: optional ``[V]`` or ``[B, V]`` bool mask of the views to use.
+        """
+        B, V = index.shape[:2]
+        valid = (index >= 0).flatten(2).any(-1)
         if views is not None:
             valid &= views.to(valid.device).bool().expand(B, V)
-        sil = res.index >= 0
-        valid &= sil.flatten(2).any(-1)
-        h, v = cut_slabs_hv(sil.reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
-        return TestViews(res.index, valid, prepare_slabs(h), prepare_slabs(v))
+        return TestViews(index, valid, prepare_slabs(slabs_h), prepare_slabs(slabs_v))
 
     def _bank_slabs(self, key: str, images: Tensor) -> tuple:
         """Prepared bank slabs of ``images`` (built once per key: a category or the prototypes)."""

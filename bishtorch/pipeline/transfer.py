@@ -11,7 +11,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from bishtorch.ops.confidence import confidence_weights
+from bishtorch.ops.confidence import confidence_weights, slab_cost_matrix
 from bishtorch.ops.graphcut import graphcut_labels
 from bishtorch.ops.smoothing import smooth_labels
 from bishtorch.ops.transfer import pixel_map, transfer_labels
@@ -55,12 +55,13 @@ def transfer_and_vote(points: Tensor, index: Tensor, test_h: Slabs, test_v: Slab
         order: ``[V]`` order in which the views vote (ties in the arg-max go to the first-voted label);
             default: view order.
     """
-    ph, ch = matched_pairs(test_h, match_h)
-    pv, cv = matched_pairs(test_v, match_v)
+    Ch, Cv = slab_cost_matrix(test_h, match_h), slab_cost_matrix(test_v, match_v)   # shared by DP and weights
+    ph, ch = matched_pairs(test_h, match_h, Ch)
+    pv, cv = matched_pairs(test_v, match_v, Cv)
     H, W = index.shape[1:]
     pm = pixel_map(test_h, test_v, match_h, match_v, ph, pv, H, W)
-    transferred = transfer_labels(index >= 0, match_labels.long(), pm, mode)
-    conf = confidence_weights(test_h, test_v, match_h, match_v, ph, pv, ch, cv, mode)
+    transferred = transfer_labels(index >= 0, match_labels, pm, mode)
+    conf = confidence_weights(test_h, test_v, match_h, match_v, ph, pv, ch, cv, mode, C_h=Ch, C_v=Cv)
     lab, votes, voted = vote_labels(points, index, transferred, conf.w, num_labels, order, mode)
     return TransferResult(lab, votes, voted, transferred, conf.P, conf.w)
 

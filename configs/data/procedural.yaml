@@ -1,4 +1,5 @@
 # Procedural part-labelled objects of the paper's real-scan categories (no download).
+name: procedural
 source: procedural
 categories: null          # null = jug, cup, hammer, fourleg
 per_category: 4
@@ -11,3 +12,4 @@ surfels:
   radius_rule: knn        # released code's rule: max(5 mm, half the largest tangential 5-NN distance)
   point_radius_m: 0.005
 cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache
+orientation: as_distributed   # as_distributed (paper) | pca (principal axes, points only; an extra row)

@@ -1,4 +1,5 @@
 # Labelled Princeton Segmentation Benchmark, all 19 categories (research-only data, read in place).
+name: psb19
 source: psb
 categories: null
 psb_root: null            # null = $BISHTORCH_PSB or ../shared/data/psb_labeled (folder or .tar.xz)
@@ -9,3 +10,4 @@ surfels:
   radius_m: 0.01
   radius_rule: fixed
 cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache
+orientation: as_distributed   # as_distributed (paper) | pca (principal axes, points only; an extra row)

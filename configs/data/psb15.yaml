@@ -3,6 +3,7 @@
 # of its category (manifest: Bearing 20/20 models lack some label, Mech 20/20, Vase 20/20, Bust 19/20) and keep
 # the other 15 (300 models; the paper's 285 = 15 x 19 suggests one model per category was left out, which one
 # is not said).
+name: psb15
 defaults:
   - psb
   - _self_

@@ -1,4 +1,5 @@
 # Labelled PSB as 3,000 area-weighted surface samples per model (the golden vectors' inputs).
+name: psb19_sampled
 defaults:
   - psb
   - _self_

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from bishtorch._reference.confidence import confidence_naive
+from bishtorch._reference.hausdorff import row_distance_naive
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive, slab_dp_naive
 from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.confidence import confidence_weights, penalty_map, slab_cost_matrix
@@ -158,3 +159,40 @@ class TestConfidenceWeights:
         th, tv, dh, dv, ph, pv, ch, cv = _case(9)
         with pytest.raises(ValueError):
             confidence_weights(th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv, mode="nope")
+
+
+def _edge_lines(rng, V, K, W):
+    """Random lines with the edge cases: empty, border columns only, full, a single pixel."""
+    lines = rng.random((V, K, W)) < rng.random((V, K, 1))
+    lines[:, 0] = False
+    lines[:, 1] = False
+    lines[:, 1, [0, W - 1]] = True
+    lines[:, 2, 1:-1] = True
+    lines[:, 3] = False
+    lines[:, 3, rng.integers(1, W - 1)] = True
+    return lines
+
+
+class TestSlabCostMatrix:
+    @pytest.mark.parametrize("backend", ["torch", "numba"])
+    def test_matches_reference(self, device, backend):
+        rng = np.random.default_rng(12)
+        V, Kt, Kd, W = 5, 6, 4, 20
+        a, b = _edge_lines(rng, V, Kt, W), _edge_lines(rng, V, Kd, W)[:, ::-1]
+
+        def slabs(lines):
+            z = torch.zeros(lines.shape[:2], dtype=torch.long, device=device)
+            return Slabs(z[:, 0] + lines.shape[1], z, z, z, z, torch.as_tensor(lines.copy(), device=device))
+
+        got = slab_cost_matrix(slabs(a), slabs(b), backend)
+        assert got.dtype == torch.long and got.device.type == device.type
+        for v, i, j in np.ndindex(V, Kt, Kd):
+            exp = row_distance_naive(a[v, i], b[v, j]) if a[v, i].any() and b[v, j].any() else 0
+            assert int(got[v, i, j]) == exp, (v, i, j)
+
+    def test_given_costs_change_nothing(self):
+        th, tv, dh, dv, ph, pv, ch, cv = _case(13)
+        args = (th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv)
+        a = confidence_weights(*args)
+        b = confidence_weights(*args, C_h=slab_cost_matrix(th, dh), C_v=slab_cost_matrix(tv, dv))
+        assert torch.equal(a.P, b.P) and torch.equal(a.w, b.w)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive, slab_dp_naive
-from bishtorch.ops.slab_dp import INF_COST, slab_dp, slab_dp_backtrack
+from bishtorch.ops.slab_dp import INF_COST, slab_dp, slab_dp_backtrack, slab_dp_backtrack_batch
 
 
 def random_costs(rng, shape, high=60):
@@ -74,3 +74,25 @@ class TestSlabDP:
     def test_ties_keep_bank_slab(self):
         C = torch.tensor([[0, 0], [0, 0], [0, 0], [0, 0]])
         assert slab_dp_backtrack(C, 4, 2) == [(3, 1), (2, 1), (1, 1), (0, 0)]
+
+
+class TestBacktrackBatch:
+    @pytest.mark.parametrize("high", [2, 3, 60])  # small ranges: many ties
+    def test_matches_reference(self, device, high):
+        rng = np.random.default_rng(10 + high)
+        C = random_costs(rng, (3, 40, 10, 5), high).to(device)
+        m = torch.from_numpy(rng.integers(0, 11, (3, 40))).to(device)  # m = 0, m < n, m = n = 1 all occur
+        n = torch.from_numpy(rng.integers(0, 6, (3, 40))).to(device)
+        got = slab_dp_backtrack_batch(C, m, n)
+        refs = [[slab_dp_backtrack_naive(C[a, b].tolist(), int(m[a, b]), int(n[a, b])) for b in range(40)]
+                for a in range(3)]
+        assert got.shape == (3, 40, max(len(r) for rr in refs for r in rr), 2) and got.device.type == device.type
+        for a, b in itertools.product(range(3), range(40)):
+            ref = refs[a][b]
+            assert got[a, b, : len(ref)].tolist() == [list(p) for p in ref], (a, b)
+            assert bool((got[a, b, len(ref):] == -1).all())
+
+    def test_empty(self):
+        assert slab_dp_backtrack_batch(torch.zeros(2, 3, 2, dtype=torch.long), 0, 2).tolist() == [[[-1, -1]]] * 2
+        assert slab_dp_backtrack_batch(torch.zeros(2, 0, 5, dtype=torch.long), 0, 0).shape == (2, 1, 2)
+        assert slab_dp_backtrack_batch(torch.zeros(0, 4, 5, dtype=torch.long), 1, 1).shape == (0, 1, 2)

@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive
-from bishtorch._reference.transfer import _nearest_naive, transfer_labels_naive
+from bishtorch._reference.transfer import _nearest_naive, _spiral_naive, transfer_labels_naive
 from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.transfer import (
+    PixelMap,
     fill_background,
     nearest_foreground_labels,
     pairs_to_tensor,
@@ -68,8 +69,9 @@ def _as_dict(s: Slabs, v):
 
 
 class TestTransferLabels:
+    @pytest.mark.parametrize("backend", ["torch", "numba"])
     @pytest.mark.parametrize("mode", ["fidelity", "clean"])
-    def test_matches_reference_random(self, device, mode):
+    def test_matches_reference_random(self, device, mode, backend):
         rng = np.random.default_rng(1)
         tsil, dlab, th, tv, dh, dv, ph, pv = _random_case(rng)
         to = lambda s: Slabs(*(t.to(device) for t in s))  # noqa: E731
@@ -77,8 +79,9 @@ class TestTransferLabels:
             to(th), to(tv), to(dh), to(dv), pairs_to_tensor(ph, device), pairs_to_tensor(pv, device), 24, 24
         )
         got = transfer_labels(
-            torch.as_tensor(tsil, device=device), torch.as_tensor(dlab, device=device), pm, mode
+            torch.as_tensor(tsil, device=device), torch.as_tensor(dlab, device=device), pm, mode, backend=backend
         )
+        assert got.dtype == torch.long and got.device.type == device.type
         for v in range(tsil.shape[0]):
             ref = transfer_labels_naive(
                 tsil[v],
@@ -187,3 +190,63 @@ class TestTransferLabels:
         assert bool(((r[2:10] >= 1) & (r[2:10] <= 5)).all())  # dataset slab 0, not slab 1
         assert bool(((r[10:20] >= 12) & (r[10:20] <= 20)).all())
         assert bool((r[:2] == -1).all() and (r[20:] == -1).all())
+
+
+def _map_naive(sil, lab, rowmap, colmap, mode):
+    """Per-pixel reference for a given pixel map: the mapped label, else the twin's fill from the mapped cell."""
+    fill = _spiral_naive if mode == "fidelity" else _nearest_naive
+    V, H, W = sil.shape
+    out = np.full((V, H, W), -1, np.int64)
+    for v, i, j in zip(*np.nonzero(sil), strict=True):
+        ii, jj = int(rowmap[v, i]), int(colmap[v, j])
+        if ii < 0 or jj < 0:
+            continue
+        inside = ii < lab.shape[1] and jj < lab.shape[2]
+        out[v, i, j] = lab[v, ii, jj] if inside and lab[v, ii, jj] >= 0 else fill(lab[v], ii, jj)
+    return out
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+@pytest.mark.parametrize("mode", ["fidelity", "clean"])
+def test_edge_cases_match_reference(device, mode, backend):
+    """Empty and single-pixel silhouettes, border-touching images, a dataset image without foreground, maps that
+    land one row / column past the image (float rounding) or are uncovered."""
+    rng = np.random.default_rng(7)
+    V, H, W = 6, 12, 10
+    sil = rng.random((V, H, W)) < 0.5
+    sil[0] = False  # empty test silhouette
+    sil[1] = False
+    sil[1, 0, W - 1] = True  # a single pixel in a corner
+    sil[2] = True  # the whole image, touching every border
+    lab = np.where(rng.random((V, H, W)) < 0.15, rng.integers(0, 3, (V, H, W)), -1)
+    lab[3] = -1  # dataset image without foreground
+    lab[4, :, 0] = 2  # foreground on the border columns / rows only
+    lab[4, H - 1, :] = 1
+    lab[5, 0, 0] = 0
+    rowmap = rng.integers(-1, H + 1, (V, H))  # -1 = uncovered, H = past the image
+    colmap = rng.integers(-1, W + 1, (V, W))
+    t = lambda a: torch.as_tensor(a, device=device)  # noqa: E731
+    got = transfer_labels(t(sil), t(lab).to(torch.int8), PixelMap(t(rowmap), t(colmap)), mode, backend=backend)
+    np.testing.assert_array_equal(got.cpu().numpy(), _map_naive(sil, lab, rowmap, colmap, mode))
+    if mode == "clean":
+        filled = nearest_foreground_labels(t(lab))
+        again = transfer_labels(t(sil), t(lab), PixelMap(t(rowmap), t(colmap)), mode, filled, backend=backend)
+        assert torch.equal(again, got)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+@pytest.mark.parametrize("mode", ["fidelity", "clean"])
+def test_fill_background_matches_reference(device, mode, backend):
+    rng = np.random.default_rng(8)
+    lab = np.where(rng.random((3, 9, 11)) < 0.05, rng.integers(0, 4, (3, 9, 11)), -1)
+    lab[0, 4, 5] = 1
+    lab[1] = -1  # no foreground: -1
+    lab[2, 0, 10] = 3
+    view, ii, jj = rng.integers(0, 3, 300), rng.integers(-1, 10, 300), rng.integers(-1, 12, 300)  # some off-image
+    inside = (ii >= 0) & (ii < 9) & (jj >= 0) & (jj < 11)
+    bg = ~inside | (lab[view, ii.clip(0, 8), jj.clip(0, 10)] < 0)  # the fill is defined for background cells
+    view, ii, jj = view[bg], ii[bg], jj[bg]
+    t = lambda a: torch.as_tensor(a, device=device)  # noqa: E731
+    got = fill_background(t(lab), t(view), t(ii), t(jj), mode, backend)
+    fill = _spiral_naive if mode == "fidelity" else _nearest_naive
+    assert got.tolist() == [fill(lab[v], i, j) for v, i, j in zip(view, ii, jj, strict=True)]

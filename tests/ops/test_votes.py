@@ -19,12 +19,13 @@ def _case(seed, V=3, H=6, W=7, N=25, L=3, integer_w=False):
 
 
 class TestVoteLabels:
+    @pytest.mark.parametrize("backend", ["torch", "numba"])
     @pytest.mark.parametrize("mode", ["fidelity", "clean"])
     @pytest.mark.parametrize("integer_w", [False, True])
-    def test_matches_reference(self, device, mode, integer_w):
+    def test_matches_reference(self, device, mode, integer_w, backend):
         pts, index, labels, w, order = _case(10, integer_w=integer_w)
         t = lambda a: torch.as_tensor(a, device=device)  # noqa: E731
-        got, v, voted = vote_labels(t(pts), t(index), t(labels), t(w), 3, t(order), mode)
+        got, v, voted = vote_labels(t(pts), t(index), t(labels), t(w), 3, t(order), mode, backend)
         ref, ref_voted, ref_votes = vote_labels_naive(pts, index, labels, w, order, mode)
         np.testing.assert_array_equal(voted.cpu().numpy(), ref_voted)
         np.testing.assert_array_equal(got.cpu().numpy(), ref)
@@ -62,3 +63,13 @@ class TestVoteLabels:
         w = torch.ones(1, 1, 3)
         assert argmax_votes(accumulate_votes(index, labels, w, 1, 2, mode="fidelity"))[0].tolist() == [-1]
         assert argmax_votes(accumulate_votes(index, labels, w, 1, 2, mode="clean"))[0].tolist() == [1]
+
+    @pytest.mark.parametrize("mode", ["fidelity", "clean"])
+    def test_backends_agree_exactly(self, mode):
+        """Same float64 sums (pixel order), counts, first-vote times and normaliser, also without any vote."""
+        pts, index, labels, w, order = _case(12, V=5, H=30, W=40, N=200)
+        for idx in (index, np.full_like(index, -1)):
+            a, b = (accumulate_votes(torch.as_tensor(idx), torch.as_tensor(labels), torch.as_tensor(w), 200, 3,
+                                     torch.as_tensor(order), mode, backend) for backend in ("torch", "numba"))
+            for x, y in zip(a, b, strict=True):
+                assert x.dtype == y.dtype and torch.equal(x, y)

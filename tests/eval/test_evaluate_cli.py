@@ -1,0 +1,52 @@
+"""End to end on a tiny configuration: `bishtorch evaluate` (one run and a two-job sweep), resume, then
+`bishtorch report` on the outputs."""
+
+import json
+
+from bishtorch.cli import evaluate, report
+
+TINY = ["data=procedural", "data.categories=[cup,hammer]", "data.per_category=4", "data.surfels.num_points=500",
+        "views=fibonacci24", "views.num_views=6", "render.image_size=48", "protocol.folds=2",
+        "protocol.examples_per_category=1", "progress=false"]
+
+
+def test_evaluate_resume_and_report(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert evaluate.main([*TINY, f"out_root={out}", "name=tiny"]) == 0
+    run_dir = out / "evaluate" / "tiny"
+    run = json.loads((run_dir / "run.json").read_text())
+    assert run["status"] == "complete" and run["method"] == "BiSH-PA"
+    assert run["params"]["image_size"] == 48 and run["params"]["num_views"] == 6
+    assert run["meta"]["commit"] and run["config"]["protocol"]["folds"] == 2
+    summary = json.loads((run_dir / "summary.json").read_text())
+    folds = [json.loads((run_dir / "folds" / f"r00_f{k}.json").read_text()) for k in range(2)]
+    clouds = [c for f in folds for c in f["clouds"]]
+    assert len(clouds) == 8 and summary["n_clouds"] == 8
+    right = [c for c in clouds if c["predicted"] == c["category"]]
+    assert summary["cat_acc"] == 100.0 * len(right) / 8
+    if right:
+        want = 100.0 * sum(c["num_correct"] for c in right) / sum(c["num_points"] for c in right)
+        assert abs(summary["seg_acc"] - want) < 1e-9
+    assert "categorization" in capsys.readouterr().out
+
+    # the same command again resumes: nothing is recomputed, the fold files stay as they were
+    before = {p.name: p.read_text() for p in (run_dir / "folds").iterdir()}
+    assert evaluate.main([*TINY, f"out_root={out}", "name=tiny"]) == 0
+    assert {p.name: p.read_text() for p in (run_dir / "folds").iterdir()} == before
+    # other settings into the same folder: an error naming the folder, not a mixed run
+    assert evaluate.main([*TINY, f"out_root={out}", "name=tiny", "bish.k_test=6"]) == 2
+    assert "other settings" in capsys.readouterr().err
+
+    # a sweep: one folder per parameter set
+    assert evaluate.main(["-m", *TINY, f"out_root={out}", "experiment_name=sweep", "bish.fusion=knn,graphcut"]) == 0
+    swept = sorted(p.name for p in (out / "sweep").iterdir() if (p / "run.json").is_file())
+    assert swept == ["procedural-pi1-fidelity-graphcut-released-as_distributed",
+                     "procedural-pi1-fidelity-knn-released-as_distributed"]
+
+    rep = tmp_path / "report"
+    assert report.main([str(out), "--out", str(rep)]) == 0
+    rows = json.loads((rep / "results.json").read_text())
+    assert len(rows) >= 1 and all(0.0 <= r["cat_acc"] <= 100.0 for r in rows)
+    md = (rep / "report.md").read_text()
+    assert "Table II" in md and (rep / "report.html").is_file()
+    assert any(p.suffix == ".png" for p in (rep / "figures").rglob("*"))

@@ -1,0 +1,118 @@
+"""The comparison report on synthetic runs: files, rows of results.json, Markdown tables beside the paper."""
+
+import json
+
+import pytest
+
+from bishtorch.cli.main import main
+from bishtorch.eval.report import EXAMPLES_NOTE, fmt_time
+from bishtorch.provenance import read_json, write_json
+from tests.eval import CLOUDS, make_run
+
+PI2 = {"name": "Pi2", "image_size": 512, "k_data": 5, "k_test": 10, "num_views": 40}
+
+
+@pytest.fixture
+def runs(tmp_path):
+    root = tmp_path / "runs"
+    make_run(root / "paper_table2", "pi1", examples=True)
+    make_run(root / "paper_table2", "pi2", params=PI2, folds={k: v for k, v in CLOUDS.items() if k != (1, 1)})
+    make_run(root / "paper_table3", "bish_psb", table="III")
+    make_run(root / "paper_table3", "pointnet_psb", table="III", method="PointNet", params={})
+    make_run(root / "other", "procedural", source="procedural")
+    return root
+
+
+def test_report_files_and_tables(runs, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert main(["report", str(runs), "--out", str(out), "--title", "Test report"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("report.md", "report.html", "results.json", "figures/time_per_cloud.png"):
+        assert (out / name).stat().st_size > 0 and f"{name}" in printed
+    assert len(list((out / "figures").glob("per_category_*.png"))) == 5
+    assert len(list((out / "figures").glob("confusion_*.png"))) == 4          # all but Pi2
+    assert len(list((out / "figures" / "examples").rglob("*.png"))) == 2       # A and B of the pi1 run
+    assert printed.count("wrote ") == len([p for p in out.rglob("*") if p.is_file()])
+
+    results = read_json(out / "results.json")
+    rows = {(r["table"], r["dataset"], r["method"], json.dumps(r["params"])): r for r in results}
+    assert len(rows) == 5
+    pi1 = rows[("II", "psb2", "BiSH-PA", '"Pi1"')]
+    assert pi1["cat_acc"] == pytest.approx(75.0) and pi1["seg_acc"] == pytest.approx(78.75)
+    assert pi1["time_per_cloud_s"] == pytest.approx(4.5) and pi1["device"] == "cpu (test)"
+    assert pi1["runs"][0].endswith("paper_table2/pi1") and pi1["complete"] and pi1["mode"] == "fidelity"
+    assert pi1["paper"] == {"cat_acc": 71.42, "seg_acc": 90.38, "time_s": 10}
+    assert not rows[("II", "psb2", "BiSH-PA", '"Pi2"')]["complete"]
+    assert rows[("III", "psb2", "PointNet", "{}")]["paper"]["cat_acc"] == 72.33
+    assert rows[("II", "procedural2", "BiSH-PA", '"Pi1"')]["paper"] is None
+
+    md = (out / "report.md").read_text()
+    assert md.startswith("# Test report")
+    variant = "BiSH-PA · psb2 · fidelity · knn · released · as distributed"
+    assert (f"| Pi1 | 256 | 5/10 | 40 | {variant} | 75.00 | 71.42 | +3.58 | 78.75 ± 1.25 | 90.38 | -11.63 "
+            f"| 4.50 | 10 | complete |") in md
+    # Pi2 lacks r01_f1: rep 0 cat 75 %, rep 1 (fold 0: A_1 wrong, B_1 right) 50 % -> 62.50 ± 12.50
+    assert f"| Pi2 | 512 | 5/10 | 40 | {variant} | 62.50 ± 12.50 | 70.00 | -7.50 |" in md
+    assert "| partial: 3/4 folds |" in md
+    assert f"| Pi3 | 256 | 10/20 | 40 | {variant} | not run | 71.75 |" in md
+    other = "BiSH-PA · procedural2 · fidelity · knn · released · as distributed"
+    assert f"| Pi1 | 256 | 5/10 | 40 | {other} | 75.00 | – | – | 78.75 ± 1.25 | – | – | 4.50 | – | complete |" in md
+    assert "| Pi4 | 256 | 5/10 | 24 | BiSH-PA · procedural2" not in md  # no paper rows for a dataset it lacks
+    assert "|  | BiSH-PA | PointNet | PointNet-TL |" in md
+    assert "| Cat. (%) ours | 75.00 | 75.00 | not run |" in md
+    assert "| Cat. (%) paper | 71.42 | 72.33 | 85.31 |" in md
+    assert "| Δ Segm. | -11.63 | -0.27 | – |" in md
+    assert "| repetitions x folds | 2 x 2 | 2 x 2 | – |" in md
+    assert "Intel i7-6700 @ 3.40GHz" in md and "GeForce GTX 980 Ti" in md and "cpu (test)" in md
+    assert "`abc123`" in md and EXAMPLES_NOTE in md
+    assert "ours 4 objects, 2 categories, clouds: synthetic; paper 285 objects, 15 categories" in md
+    assert ("protocol, Table III: ours 2 repetition(s) x 2 folds; paper 10 repetition(s) x 4 folds "
+            "(BiSH-PA Pi1 (psb2 · fidelity · knn · released · as distributed); PointNet (psb2 ·") in md
+    assert "protocol, Table II: ours 2 repetition(s) x 2 folds; paper 4 folds, repetitions not stated" in md
+    assert "Table II, BiSH-PA Pi2 (psb2 · fidelity · knn · released · as distributed): partial: 3/4 folds" in md
+
+    page = (out / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 5 + 4 + 1  # examples are linked, not embedded
+    assert 'src="figures/examples/' in page and "<td>Pi1</td>" in page and "<code>bishtorch report</code>" in page
+
+
+def test_report_glob_and_rerun(runs, tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["report", str(runs / "paper_table3" / "*"), "--out", str(out), "--examples-per-category", "0"]) == 0
+    rows = read_json(out / "results.json")
+    assert sorted(r["method"] for r in rows) == ["BiSH-PA", "PointNet"] and {r["table"] for r in rows} == {"III"}
+    assert "No Table II run." in (out / "report.md").read_text()
+    stale = out / "figures" / "per_category_old.png"
+    stale.write_bytes(b"x")
+    assert main(["report", str(runs / "paper_table3" / "bish_psb"), "--out", str(out)]) == 0
+    assert not stale.exists() and len(read_json(out / "results.json")) == 1
+
+
+def test_report_errors(runs, tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nothing_here"), "--out", str(tmp_path / "o")]) == 2
+    assert "no run folder (no run.json) found" in capsys.readouterr().err
+    path = runs / "paper_table3" / "bish_psb" / "run.json"
+    run = read_json(path)
+    del run["dataset"]["name"]
+    write_json(path, run)
+    assert main(["report", str(runs), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "'dataset.name'" in err
+    path.write_text("{not json")
+    assert main(["report", str(runs), "--out", str(tmp_path / "o")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_fmt_time():
+    assert [fmt_time(t) for t in (0.01234, 0.4, 1.234, 12.34, 123.4, 10, None)] == [
+        "0.0123", "0.400", "1.23", "12.3", "123", "10", "–"]
+
+
+def test_report_of_a_run_without_folds(tmp_path, capsys):
+    make_run(tmp_path / "runs", "started", folds={})
+    out = tmp_path / "o"
+    assert main(["report", str(tmp_path / "runs"), "--out", str(out)]) == 0
+    (row,) = read_json(out / "results.json")
+    assert row["cat_acc"] is None and row["n_clouds"] == 0 and not row["complete"]
+    md = (out / "report.md").read_text()
+    assert "| Pi1 | 256 | 5/10 | 40 |" in md and "| – | 71.42 | – | – | 90.38 | – | – | 10 | partial: 0/4 folds |" in md
