@@ -125,8 +125,30 @@ def argmax_votes(v: Votes) -> tuple[Tensor, Tensor]:
     return labels, has.any(1)
 
 
-def nearest_index(query: Tensor, ref: Tensor, chunk: int = 2048) -> Tensor:
-    """Index into ``ref [M, 3]`` of the nearest point of each ``query [Q, 3]`` (float64, ties: smallest index)."""
+def nearest_index(query: Tensor, ref: Tensor, chunk: int = 2048, candidates: int = 8) -> Tensor:
+    """Index into ``ref [M, 3]`` of the nearest point of each ``query [Q, 3]`` (float64, ties: smallest index).
+
+    On CPU a k-d tree proposes ``candidates`` neighbours per query, whose squared distances are recomputed
+    exactly as the brute force does; a query whose farthest candidate is not clearly farther than the nearest
+    (a possible tie outside the candidates) falls back to the brute force. Same result, O(Q log M).
+    """
+    if query.device.type == "cpu" and query.shape[0] > 0 and ref.shape[0] > candidates:
+        from scipy.spatial import cKDTree
+
+        q, r = query.double(), ref.double()
+        dist, cand = cKDTree(r.numpy()).query(q.numpy(), k=candidates, workers=torch.get_num_threads())
+        cand = torch.from_numpy(cand).long()                                    # [Q, k], by distance
+        d2 = ((q[:, None, :] - r[cand]) ** 2).sum(-1)                           # exact, as below
+        best = torch.where(d2 == d2.amin(1, keepdim=True), cand, ref.shape[0]).amin(1)
+        far = torch.from_numpy(dist[:, -1]) ** 2
+        unsure = torch.nonzero(far <= d2.amin(1) * (1 + 1e-9) + 1e-300).flatten()
+        if unsure.numel():
+            best[unsure] = _nearest_brute(q[unsure], r, chunk)
+        return best
+    return _nearest_brute(query, ref, chunk)
+
+
+def _nearest_brute(query: Tensor, ref: Tensor, chunk: int) -> Tensor:
     out = torch.empty(query.shape[0], dtype=torch.long, device=query.device)
     r = ref.double()
     for s in range(0, query.shape[0], chunk):

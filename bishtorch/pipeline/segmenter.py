@@ -185,7 +185,8 @@ class BishSegmenter:
         th, tv = select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T)
         mh, mv = select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid])
         pts = cloud.points.to(D.device)
-        res = transfer_and_vote(pts, test.index[b, vid], th, tv, mh, mv, bank.labels[matches[vid]], L, cfg.mode,
+        index = test.index[b] if n_valid == V else test.index[b].index_select(0, vid)   # a view, not a copy
+        res = transfer_and_vote(pts, index, th, tv, mh, mv, bank.labels.index_select(0, matches[vid]), L, cfg.mode,
                                 order=vote_order(dist[vid]))
         final = fuse(pts, res, L, cfg.fusion, cfg.mode, cfg.graphcut_k, cfg.graphcut_lambda)
         lab = res.labels_voted

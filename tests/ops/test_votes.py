@@ -73,3 +73,16 @@ class TestVoteLabels:
                                      torch.as_tensor(order), mode, backend) for backend in ("torch", "numba"))
             for x, y in zip(a, b, strict=True):
                 assert x.dtype == y.dtype and torch.equal(x, y)
+
+
+def test_nearest_index_kdtree_equals_brute_force_with_ties():
+    from bishtorch.ops.votes import _nearest_brute, nearest_index
+
+    g = torch.Generator().manual_seed(3)
+    for ref, query in [
+        (torch.rand(500, 3, generator=g), torch.rand(300, 3, generator=g)),
+        # integer grids: many exact ties, duplicates and zero distances
+        (torch.randint(0, 4, (400, 3), generator=g).float(), torch.randint(0, 4, (200, 3), generator=g).float()),
+        (torch.randint(0, 3, (50, 3), generator=g).float() * 0.5, torch.rand(100, 3, generator=g)),
+    ]:
+        assert torch.equal(nearest_index(query, ref), _nearest_brute(query, ref, 64))
