@@ -92,7 +92,8 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
     order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
     if order != list(range(len(clouds))):
         raise ValueError("build_view_store: clouds must be sorted by (category, name)")
-    index, test_h, test_v, render_s, cut_s, labels, bank_h, bank_v = [], [], [], [], [], [], [], []
+    index, test_h, test_v, render_s, cut_s, bank_h, bank_v = [], [], [], [], [], [], []
+    labels = None                                                  # [O * V, H, W] int8, filled in place
     bar = tqdm(total=len(clouds), desc="render + slabs", unit="cloud", disable=not progress)
     dtype = torch.int16 if max(len(c) for c in clouds) < 2**15 else torch.int32
     for lo in range(0, len(clouds), batch_clouds):
@@ -107,7 +108,9 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
         t2 = time.perf_counter()
         lab = label_images(idx, batch.labels).reshape(b * V, H, W)
         bh, bv = cut_slabs_hv(lab >= 0, cfg.bank.k_data, cfg.bank.mode)
-        labels.append(lab.to(torch.int8))
+        if labels is None:
+            labels = torch.empty((len(clouds) * V, H, W), dtype=torch.int8, device=lab.device)
+        labels[lo * V:(lo + b) * V] = lab
         bank_h.append(bh)
         bank_v.append(bv)
         for i in range(b):
@@ -119,7 +122,7 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
             cut_s.append((t2 - t1) / b)
         bar.update(b)
     bar.close()
-    bank = ImageBank.from_parts(clouds, torch.cat(labels), _cat_slabs(bank_h), _cat_slabs(bank_v),
+    bank = ImageBank.from_parts(clouds, labels, _cat_slabs(bank_h), _cat_slabs(bank_v),
                                 cfg.views, cfg.render, cfg.bank)
     dist = bank.object_distances(cfg.bank.mode, progress)
     return ViewStore(bank, dist, index, test_h, test_v, render_s, cut_s)

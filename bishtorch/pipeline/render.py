@@ -42,10 +42,10 @@ class RenderCfg:
         mode: ``"fidelity"`` (absolute-unit constants) or ``"clean"`` (scale-invariant constants).
         max_radius_px: clamp of the sprite half side.
         max_clouds_per_call: clouds per kernel call (``None`` = all; bounds the ``[B V H W]`` buffers).
-        depth_passes: depth layers of the kernel's exact occlusion culling (1 = off; same images).
-        num_workers: CPU threads drawing disjoint blocks of views (same images; see
-            :func:`bishtorch.ops.rasterize.rasterize_surfels`, it sets torch's intra-op threads to 1
-            during the call when above 1).
+        depth_passes: depth layers of the torch kernel's exact occlusion culling (1 = off; same images).
+        num_workers: torch kernel on CPU only: threads drawing disjoint blocks of views (same images; see
+            :func:`bishtorch.ops.rasterize.rasterize_surfels`). On CPU the numba kernel runs by default and
+            uses torch's thread count; these two settings then do not apply.
     """
 
     image_size: int = 256
