@@ -36,7 +36,7 @@ from bishtorch.pipeline.bank import ImageBank
 from bishtorch.pipeline.match import select_slabs
 from bishtorch.pipeline.render import label_images, render_views
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
-from bishtorch.provenance import read_json, write_bytes, write_json
+from bishtorch.provenance import git_commit, read_json, write_bytes, write_json
 from bishtorch.structures import CloudBatch, Slabs, SurfelCloud
 
 RUN_FORMAT = 1
@@ -220,11 +220,13 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
     store = build_view_store(clouds, SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish),
                              protocol.batch_clouds, progress)
     examples = _example_objects(dataset, protocol.examples_per_category)
+    commit, dirty = git_commit()                     # per fold: a resumed run may span several commits
     for rep, seed, k, fold, path in tqdm(plan, desc="folds", unit="fold", disable=not progress):
         def save_example(obj: int, res: CloudResult, rep=rep) -> None:
             if rep == 0 and obj in examples:
                 _write_example(run_dir / "examples" / f"{res.record['name']}.npz", clouds[obj], res)
-        head = {"rep": rep, "seed": seed, "fold": k, "test": [dataset.names[i] for i in fold.test]}
+        head = {"rep": rep, "seed": seed, "fold": k, "commit": commit, "dirty_worktree": dirty,
+                "test": [dataset.names[i] for i in fold.test]}
         try:
             out = run_fold(store, dataset, fold, cfg, device, progress, save_example)
             write_json(path, {**head, **out, "error": None})
