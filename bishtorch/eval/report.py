@@ -549,10 +549,12 @@ def _header(doc: Doc, rows: list[Row], runs: list[dict], paper: Paper) -> None:
         if not st["complete"]:
             diffs.append(f"{row.label}: {row.status()}")
     diffs += [f"{k} ({'; '.join(v)})" for k, v in protocols.items()]
+    by_note: dict[str, list[str]] = {}                   # one line per distinct note, naming its runs
     for r in runs:
         notes = r.get("notes") or r.get("deviations")
         for note in [notes] if isinstance(notes, str) else (notes or []):
-            diffs.append(f"{r.get('name', Path(r['run_dir']).name)}: {note}")
+            by_note.setdefault(note, []).append(str(r.get("name", Path(r["run_dir"]).name)))
+    diffs += [note if len(names) == len(runs) else f"{note} ({', '.join(names)})" for note, names in by_note.items()]
     doc.ul(diffs)
 
 
