@@ -138,3 +138,8 @@ class Slabs(NamedTuple):
     rep: Tensor
     height: Tensor
     line: Tensor
+
+
+def concat_slabs(parts: "list[Slabs]") -> Slabs:
+    """Concatenate slabs of several image batches along the leading axis."""
+    return Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))

@@ -31,13 +31,14 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from bishtorch.data.dataset import Fold, ObjectDataset, stratified_folds
+from bishtorch.device import synchronize
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.pipeline.bank import ImageBank
 from bishtorch.pipeline.match import select_slabs
 from bishtorch.pipeline.render import label_images, render_views
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.provenance import git_commit, read_json, write_bytes, write_json
-from bishtorch.structures import CloudBatch, Slabs, SurfelCloud
+from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
 
 RUN_FORMAT = 1
 
@@ -101,6 +102,7 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
         batch = CloudBatch.from_clouds(part)
         t0 = time.perf_counter()
         idx = render_views(batch, cfg.views, cfg.render).index                 # [b, V, H, W]
+        synchronize(idx.device)
         t1 = time.perf_counter()
         b, V, H, W = idx.shape
         sil = (idx >= 0).reshape(b * V, H, W)
@@ -122,7 +124,7 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
             cut_s.append((t2 - t1) / b)
         bar.update(b)
     bar.close()
-    bank = ImageBank.from_parts(clouds, labels, _cat_slabs(bank_h), _cat_slabs(bank_v),
+    bank = ImageBank.from_parts(clouds, labels, concat_slabs(bank_h), concat_slabs(bank_v),
                                 cfg.views, cfg.render, cfg.bank)
     dist = bank.object_distances(cfg.bank.mode, progress)
     return ViewStore(bank, dist, index, test_h, test_v, render_s, cut_s)
@@ -158,7 +160,7 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
     t1 = time.perf_counter()
     scores = seg.categorize_views(test)
     c = int(scores[0].argmin())
-    _sync(dev)
+    synchronize(dev)
     t2 = time.perf_counter()
     pred = seg.segment_views(cloud, test, 0, c)
     labels = pred.labels.cpu()
@@ -253,12 +255,3 @@ def _write_example(path: Path, cloud: SurfelCloud, res: CloudResult) -> None:
                         pred=res.labels.numpy(), label_names=np.array(cloud.label_names), category=cloud.category,
                         predicted=res.record["predicted"])
     write_bytes(path, buf.getvalue())
-
-
-def _cat_slabs(parts: list[Slabs]) -> Slabs:
-    return Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))
-
-
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bishtorch.metrics import categorization_accuracy, confusion_matrix, per_category_accuracy, segmentation_accuracy
+from bishtorch.metrics import categorization_accuracy, confusion_matrix, per_category_accuracy
 from bishtorch.provenance import read_json, write_json
 
 __all__ = ["RunFormatError", "SUMMARY_FORMAT", "fold_key", "read_run_json", "summarize", "write_summary", "load_run"]
@@ -116,15 +116,10 @@ def _clean(x):
 
 def _seg(clouds: list[dict]) -> tuple[float, int, int]:
     """Paper seg. accuracy of ``clouds`` (pooled over points of the correctly classified ones), with the counts."""
-    correct = [c["predicted"] == c["category"] for c in clouds]
-    # Per cloud, a hit mask standing for its points: metrics.segmentation_accuracy does the pooling.
-    preds = [np.arange(c["num_points"]) < c["num_correct"] if ok else np.zeros(0, bool)
-             for c, ok in zip(clouds, correct, strict=True)]
-    gts = [np.ones(len(p), bool) for p in preds]
-    acc = segmentation_accuracy(preds, gts, correct=correct).pooled if clouds else float("nan")
-    points = sum(c["num_points"] for c, ok in zip(clouds, correct, strict=True) if ok)
-    hits = sum(c["num_correct"] for c, ok in zip(clouds, correct, strict=True) if ok)
-    return acc, points, hits
+    right = [c for c in clouds if c["predicted"] == c["category"]]
+    points = sum(c["num_points"] for c in right)
+    hits = sum(c["num_correct"] for c in right)
+    return (100.0 * hits / points if points else float("nan")), points, hits
 
 
 def _seg_object_mean(clouds: list[dict]) -> float:

@@ -24,7 +24,7 @@ from bishtorch.pipeline.match import select_slabs
 from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
 from bishtorch.pipeline.render import RenderCfg, label_images, render_views
 from bishtorch.pipeline.views import ViewsCfg
-from bishtorch.structures import CloudBatch, Slabs, SurfelCloud
+from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
 
 BANK_FORMAT = 1
 
@@ -147,8 +147,7 @@ class ImageBank:
             sv.append(v)
             bar.update(len(part))
         bar.close()
-        cat_slabs = lambda parts: Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))  # noqa: E731
-        bank = cls.from_parts(clouds, torch.cat(lab_chunks, 0), cat_slabs(sh), cat_slabs(sv), views, render, cfg)
+        bank = cls.from_parts(clouds, torch.cat(lab_chunks, 0), concat_slabs(sh), concat_slabs(sv), views, render, cfg)
         if prototypes:
             bank.prototypes = bank.choose_prototypes(cfg.k_proto, cfg.proto_seed, cfg.mode, progress)
         return bank

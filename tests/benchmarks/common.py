@@ -9,17 +9,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import torch
-
+from bishtorch.device import synchronize
 from bishtorch.paths import REPO_ROOT
 from bishtorch.provenance import metadata, write_json
 
 RESULTS_DIR = REPO_ROOT / "experiments" / "benchmarks"
 
 
-def sync(device: torch.device | str | None = None) -> None:
-    if device is not None and torch.device(device).type == "cuda":
-        torch.cuda.synchronize(device)
+sync = synchronize
 
 
 def time_fn(fn: Callable[[], object], *, device=None, warmup: int = 1, repeats: int = 7,
