@@ -92,6 +92,10 @@ def _notes(cfg: EvalCfg, dataset) -> list[str]:
     if cfg.views.kind != "grid":
         notes.append(f"{_num_views(cfg)} virtual views on a Fibonacci sphere (the released code has only its "
                      "40-view grid; the paper does not say how its 24 and 60 views were placed)")
+    elif _num_views(cfg) != 40:
+        notes.append(f"{_num_views(cfg)} virtual views on a grid with the released 40-view grid's rule (one "
+                     "angular step in elevation and azimuth, poles included: 60 degrees gives 24 views, 36 degrees "
+                     "60); the paper does not say how its 24 and 60 views were placed")
     if cfg.bish.mode == "clean":
         notes.append("clean mode: the released code's quirks fixed (bish_spec.md section 11)")
     if cfg.data.orientation != "as_distributed":

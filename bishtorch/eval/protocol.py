@@ -3,15 +3,18 @@ repeated with several seeds; every test cloud is categorized against the prototy
 segmented with the bank images of the predicted category.
 
 What does not depend on the fold is computed once per run (:class:`ViewStore`): every object is rendered
-from the virtual views once; its label images and ``K_d`` slabs form the full image bank, its index images
-and ``K_t`` slabs are its test views, and the object-to-object distances within each category are computed
-once. A fold's bank is the subset of its training objects, with prototypes chosen by k-medoids on the
-submatrix of those distances: the same bank, prototypes included, as :meth:`ImageBank.build` on the training
-clouds alone (tested). Each test cloud then goes through :meth:`BishSegmenter.categorize_views` and
+from the virtual views once; its label images and ``K_d`` slabs form the full image bank, its ``K_t`` slabs
+are kept for its test views, and the object-to-object distances within each category are computed once. The
+index images are not kept (at Pi2 they would take 6 GB for the PSB): a test cloud is rendered again when it
+is tested (the renderer is deterministic, so these are the images its slabs were cut from). A fold's bank
+is the subset of its training objects, with prototypes chosen by k-medoids on the submatrix of those
+distances: the same bank, prototypes included, as :meth:`ImageBank.build` on the training clouds alone
+(tested). Each test cloud then goes through :meth:`BishSegmenter.categorize_views` and
 :meth:`BishSegmenter.segment_views`, as in :meth:`BishSegmenter.predict`.
 
-Time per cloud is the sum of the per-cloud stages as run here: rendering and slab cutting (batched over a few
-clouds in the shared pass, divided by the batch size), categorization and segmentation (one cloud at a time).
+Time per cloud is the sum of the per-cloud stages as run here: rendering (at test time, one cloud), slab
+cutting (batched over a few clouds in the shared pass, divided by the batch size), categorization and
+segmentation (one cloud at a time).
 
 Outputs (atomic JSON, resumable): ``run.json``, ``folds/rXX_fY.json`` per finished fold (a fold that crashes
 writes its traceback and the others go on), ``examples/<name>.npz`` for a few clouds per category and
@@ -68,17 +71,14 @@ class ViewStore(NamedTuple):
     Attributes:
         bank: image bank of all objects, prototypes not chosen.
         object_dist: per category, ``[O_c, O_c]`` object-to-object distances (bank order).
-        index: per object, ``[V, H, W]`` int16 (or int32) index images of its test views.
         test_h, test_v: per object, its ``K_t`` slabs ``[V, K_t]`` of both directions.
-        render_s, cut_s: per object, seconds of rendering and of cutting its ``K_t`` slabs.
+        cut_s: per object, seconds of cutting its ``K_t`` slabs.
     """
 
     bank: ImageBank
     object_dist: list[Tensor]
-    index: list[Tensor]
     test_h: list[Slabs]
     test_v: list[Slabs]
-    render_s: list[float]
     cut_s: list[float]
 
 
@@ -93,14 +93,12 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
     order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
     if order != list(range(len(clouds))):
         raise ValueError("build_view_store: clouds must be sorted by (category, name)")
-    index, test_h, test_v, render_s, cut_s, bank_h, bank_v = [], [], [], [], [], [], []
+    test_h, test_v, cut_s, bank_h, bank_v = [], [], [], [], []
     labels = None                                                  # [O * V, H, W] int8, filled in place
     bar = tqdm(total=len(clouds), desc="render + slabs", unit="cloud", disable=not progress)
-    dtype = torch.int16 if max(len(c) for c in clouds) < 2**15 else torch.int32
     for lo in range(0, len(clouds), batch_clouds):
         part = clouds[lo:lo + batch_clouds]
         batch = CloudBatch.from_clouds(part)
-        t0 = time.perf_counter()
         idx = render_views(batch, cfg.views, cfg.render).index                 # [b, V, H, W]
         synchronize(idx.device)
         t1 = time.perf_counter()
@@ -116,18 +114,16 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
         bank_h.append(bh)
         bank_v.append(bv)
         for i in range(b):
-            index.append(idx[i].to(dtype))
             views = torch.arange(i * V, (i + 1) * V, device=idx.device)
             test_h.append(select_slabs(th, views))
             test_v.append(select_slabs(tv, views))
-            render_s.append((t1 - t0) / b)
             cut_s.append((t2 - t1) / b)
         bar.update(b)
     bar.close()
     bank = ImageBank.from_parts(clouds, labels, concat_slabs(bank_h), concat_slabs(bank_v),
                                 cfg.views, cfg.render, cfg.bank)
     dist = bank.object_distances(cfg.bank.mode, progress)
-    return ViewStore(bank, dist, index, test_h, test_v, render_s, cut_s)
+    return ViewStore(bank, dist, test_h, test_v, cut_s)
 
 
 def fold_bank(store: ViewStore, train: np.ndarray, cfg: SegmenterCfg) -> ImageBank:
@@ -156,7 +152,10 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
     """Categorize and segment object ``obj`` of the store (its cloud ``cloud``) with a fold's segmenter."""
     dev = seg.bank.labels.device
     t0 = time.perf_counter()
-    test = seg.test_views(store.index[obj][None].to(dev).long(), store.test_h[obj], store.test_v[obj])
+    index = render_views(CloudBatch.from_clouds([cloud]), seg.cfg.views, seg.cfg.render).index  # [1, V, H, W]
+    synchronize(dev)
+    tr = time.perf_counter()
+    test = seg.test_views(index, store.test_h[obj], store.test_v[obj])
     t1 = time.perf_counter()
     scores = seg.categorize_views(test)
     c = int(scores[0].argmin())
@@ -168,7 +167,7 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
     gt = cloud.labels.cpu()
     known = gt >= 0
     right = pred.category == cloud.category
-    times = {"render": store.render_s[obj], "cut": store.cut_s[obj] + (t1 - t0), "categorize": t2 - t1,
+    times = {"render": tr - t0, "cut": store.cut_s[obj] + (t1 - tr), "categorize": t2 - t1,
              "segment": t3 - t2}
     times["total"] = sum(times.values())
     record = {"name": cloud.name, "category": cloud.category, "predicted": pred.category,

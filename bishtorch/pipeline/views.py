@@ -16,7 +16,9 @@ Patterns:
 - ``"grid"`` (the released code, ``K_vv = 40``): ``theta_y`` in {0, 45, 90, 135, 180} (outer loop),
   ``theta_z`` in {0, 45, ..., 315} (inner loop); view index = ``8 * iy + iz``. The 8
   views at ``theta_y = 0`` (and at 180) share one camera position and differ by in-plane 45-degree
-  rotations.
+  rotations. Other angle lists give other grids: the same rule (one step for both angles, poles included)
+  at 60 degrees gives 4 x 6 = 24 views and at 36 degrees 6 x 10 = 60, the paper's other two view counts
+  (``configs/views/grid24.yaml``, ``grid60.yaml``).
 - ``"fibonacci"`` (any ``num_views``, e.g. 24 or 60 for the paper's Table II): a Fibonacci lattice of
   viewing directions ``d_k = R_k e_z`` with ``cos theta_y = 1 - (2k + 1) / K`` and
   ``theta_z = k * pi * (3 - sqrt(5)) mod 2 pi``, ``k = 0..K-1`` (from the ``+z`` viewing direction,
@@ -47,7 +49,7 @@ class ViewsCfg:
 
     Attributes:
         kind: ``"grid"`` (the released code's 5 elevations x 8 azimuths) or ``"fibonacci"``.
-        num_views: number of views for ``"fibonacci"``; must be 40 (or None) for ``"grid"``.
+        num_views: number of views for ``"fibonacci"``; for ``"grid"`` None or the grid's size.
         grid_theta_y_deg: elevations of the grid, outer loop (degrees).
         grid_theta_z_deg: azimuths of the grid, inner loop (degrees).
     """

@@ -39,6 +39,22 @@ def test_grid_order_and_formula():
             np.testing.assert_allclose(R[v].numpy(), rz @ ry, atol=1e-12)
 
 
+@pytest.mark.parametrize("name,step,count", [("grid24", 60, 24), ("grid40", 45, 40), ("grid60", 36, 60)])
+def test_grid_configs_follow_one_rule(name, step, count):
+    """The configs' grids: one angular step in elevation and azimuth, poles included (40 views at 45 degrees)."""
+    import yaml
+
+    from bishtorch.cli.hydra_compose import CONFIG_DIR
+
+    raw = yaml.safe_load((CONFIG_DIR / "views" / f"{name}.yaml").read_text())
+    cfg = ViewsCfg(kind=raw["kind"], **{k: tuple(raw[k]) for k in ("grid_theta_y_deg", "grid_theta_z_deg") if k in raw})
+    ang = torch.rad2deg(view_angles(cfg))
+    assert ang.shape == (count, 2)
+    assert torch.unique(ang[:, 0]).tolist() == pytest.approx(list(range(0, 181, step)))
+    assert torch.unique(ang[:, 1]).tolist() == pytest.approx(list(range(0, 360, step)))
+    _check_rotations(view_rotations(cfg))
+
+
 def test_grid_camera_positions():
     R = view_rotations(ViewsCfg())
     poses = camera_poses(R, torch.tensor([2.0], dtype=torch.float64))[0]  # [V, 4, 4]
