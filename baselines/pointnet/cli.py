@@ -4,8 +4,10 @@ Composes ``configs/train.yaml`` with Hydra overrides, converts it into :class:`T
 :func:`run`, which tests call directly. Multi-GPU / multi-node: ``torchrun --nproc_per_node=N -m bishtorch
 train ...`` (NCCL on CUDA, gloo on CPU; rank 0 writes every file).
 
-Output folder::
+Output folder (also a run folder of :mod:`bishtorch.eval`, so ``bishtorch report`` puts it in Table III)::
 
+    run.json, folds/rXX_fY.json  the evaluation runs' format: per test cloud its true and predicted category,
+                                 labelled points and points right; summary.json (bishtorch.eval.summary)
     results.json                 resolved config, versions, device, seeds, per-fold and summary metrics
     pretrain/<task>/             pre-training checkpoints (transfer learning)
     rep<r>/fold<k>/<task>/       last.pt, best.pt, log.csv, curves.png
@@ -20,6 +22,7 @@ import logging
 import os
 import platform
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,10 +31,19 @@ import torch.distributed as dist
 
 from baselines.pointnet.config import TrainRunCfg
 from baselines.pointnet.data import ObjectCloudSource
-from baselines.pointnet.trainer import Predictions, Trainer, _atomic_write_bytes, _seed_of, fold_metrics
+from baselines.pointnet.trainer import (
+    Predictions,
+    Trainer,
+    _atomic_write_bytes,
+    _seed_of,
+    fold_metrics,
+    resolve_train_device,
+)
 from baselines.pointnet.transfer import build_source, load_trunk, pretrain
 from bishtorch.config.convert import to_dict
 from bishtorch.data.dataset import ObjectDataset
+from bishtorch.eval.summary import write_summary
+from bishtorch.provenance import git_commit, metadata, write_json
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +164,56 @@ def _summary(per_rep: list[dict]) -> dict:
     return out
 
 
+def _describe(cfg: TrainRunCfg, dataset, method: str, pre_names: dict) -> dict:
+    """``run.json``'s identity fields (the format of :mod:`bishtorch.eval.protocol`'s run folders)."""
+    tr = cfg.trainer
+    notes = [f"PointNet ({cfg.model.variant}) trained {tr.epochs} epochs on {tr.num_points} points per cloud "
+             f"(paper: 500 epochs; the TF release 2,048 points), Adam lr {tr.lr:g}, batch {tr.batch_size}, "
+             f"model selection on {100 * tr.val_fraction:g} % of each training fold"]
+    if pre_names:
+        src = sorted(set(pre_names.values()))
+        notes.append(f"pre-trained {cfg.transfer.epochs} epochs on {'; '.join(src)} (paper: ModelNet40)")
+    if cfg.data.source == "psb":
+        notes.append(f"PSB {cfg.data.name}: {len(dataset)} models of {len(dataset.categories)} categories; the "
+                     "paper used 285 models of 15 unnamed categories")
+    return {
+        "experiment": "train", "table": "III", "name": Path(cfg.out_dir).name, "method": method,
+        "dataset": {"name": cfg.data.name, "source": cfg.data.source, "categories": list(dataset.categories),
+                    "num_objects": len(dataset)},
+        "params": {"name": f"{tr.epochs} epochs", "epochs": tr.epochs, "num_points": tr.num_points,
+                   "task": tr.task},
+        "notes": notes,
+        "protocol": {"folds": cfg.folds, "repetitions": cfg.repetitions,
+                     "seeds": [cfg.seed + r for r in range(cfg.repetitions)]},
+    }
+
+
+def _cloud_records(dataset, space, test, cls: Predictions | None, seg: Predictions | None,
+                   seconds: dict) -> list[dict]:
+    """Per test cloud: the fields of an evaluation fold file (``bishtorch.eval.summary``).
+
+    ``num_points`` / ``num_correct`` count the labelled points (0 / 0 without a segmenter); a cloud without a
+    classifier counts as classified right (the segmenter is given the true category). ``time_s`` is the
+    fold's test time per model divided by its number of clouds (a mean, not per-cloud timings).
+    """
+    test = [int(i) for i in np.asarray(test)]
+    pred = {int(i): int(c) for i, c in zip(cls.index, cls.cat_pred, strict=True)} if cls is not None else {}
+    labels = {int(i): (np.asarray(t), np.asarray(p)) for i, t, p in
+              zip(seg.index, seg.labels_true, seg.labels_pred, strict=True)} if seg is not None else {}
+    per_cloud = {k: v / max(len(test), 1) for k, v in seconds.items()}
+    out = []
+    for i in test:
+        cat = dataset.object_categories[i]
+        predicted = space.categories[pred[i]] if i in pred else cat
+        known = labels[i][0] >= 0 if i in labels else np.zeros(0, bool)
+        right = predicted == cat
+        hits = int((labels[i][0][known] == labels[i][1][known]).sum()) if i in labels else 0
+        out.append({"name": dataset.names[i], "category": cat, "predicted": predicted,
+                    "num_points": int(known.sum()), "num_correct": hits if right else None,
+                    "time_s": {**per_cloud, "total": sum(per_cloud.values())}})
+    return out
+
+
 def run(cfg: TrainRunCfg) -> dict:
     """Run every repetition and fold (skipping finished folds); returns the results written to
     ``results.json``."""
@@ -171,6 +233,12 @@ def run(cfg: TrainRunCfg) -> dict:
             inits[t] = functools.partial(load_trunk, state=state, reinit=cfg.transfer.reinit)
             pre_names[t] = pre_src.name
 
+    method = "PointNet-TL" if inits else "PointNet"
+    head = {"format": 1, **_describe(cfg, dataset, method, pre_names), "config": to_dict(cfg)}
+    t_run = time.perf_counter()
+    if rank == 0:
+        write_json(out / "run.json", {**head, "meta": metadata(resolve_train_device(cfg.trainer.device)),
+                                      "status": "running", "wall_s": None})
     results = {
         "config": to_dict(cfg),
         "versions": _versions(),
@@ -179,7 +247,7 @@ def run(cfg: TrainRunCfg) -> dict:
         "n_objects": len(dataset),
         "categories": list(space.categories),
         "part_names": [list(p) for p in space.part_names],
-        "method": "PointNet-TL" if inits else "PointNet",
+        "method": method,
         "pretrain_source": pre_names or None,
         "folds": [],
         "repetitions": [],
@@ -198,7 +266,7 @@ def run(cfg: TrainRunCfg) -> dict:
                 entry = done
                 log.info("rep %d fold %d: already done", r, k)
             else:
-                preds, fits = {}, {}
+                preds, fits, seconds = {}, {}, {}
                 trainer_seed = _seed_of(cfg.trainer.seed, cfg.seed, r, k)
                 for t in tasks:
                     tcfg = dataclasses.replace(
@@ -223,7 +291,9 @@ def run(cfg: TrainRunCfg) -> dict:
                         "n_val": int(len(trainer.val_idx)),
                         "global_batch": trainer.global_batch,
                     }
+                    t0 = time.perf_counter()
                     preds[t] = trainer.predict(fold.test)
+                    seconds["classify" if t == "cls" else "segment"] = time.perf_counter() - t0
                 cls_p, seg_p = preds.get("cls"), preds.get("seg")
                 entry = {
                     "key": key,
@@ -236,11 +306,19 @@ def run(cfg: TrainRunCfg) -> dict:
                     "train": fits,
                     "metrics": fold_metrics(space, cls_p, seg_p),
                     "device": device,
+                    "test_s": seconds,
                 }
                 if rank == 0:
                     _save_predictions(fdir / "predictions.npz", cls_p, seg_p)
                     _write_json(mfile, entry)
             device = device or entry.get("device")
+            if rank == 0:
+                commit, dirty = git_commit()
+                write_json(out / "folds" / f"r{r:02d}_f{k}.json", {
+                    "rep": r, "seed": fold_seed, "fold": k, "commit": commit, "dirty_worktree": dirty,
+                    "test": [dataset.names[i] for i in np.asarray(fold.test)],
+                    "clouds": _cloud_records(dataset, space, fold.test, cls_p, seg_p, entry.get("test_s", {})),
+                    "error": None})
             rep_cls.append(cls_p)
             rep_seg.append(seg_p)
             results["folds"].append(entry)
@@ -254,6 +332,9 @@ def run(cfg: TrainRunCfg) -> dict:
     results["device"] = device
     if rank == 0:
         _write_json(out / "results.json", results)
+        write_summary(out)
+        write_json(out / "run.json", {**head, "meta": metadata(device or "cpu"), "status": "complete",
+                                      "wall_s": time.perf_counter() - t_run})
     if distributed:
         dist.barrier()
     return results

@@ -216,8 +216,28 @@ def test_cli_tiny_end_to_end(tmp_path, capsys):
     assert cli.main(args) == 0  # finished folds are not run again
     assert (out / "rep00" / "fold1" / "metrics.json").stat().st_mtime_ns == stamp
     assert json.loads((out / "results.json").read_text())["summary"] == res["summary"]
+    _check_run_folder(out, res, "PointNet")
     assert cli.main(args + ["+trainer.nope=1"]) == 2
     assert "trainer: unknown key(s) ['nope']" in capsys.readouterr().err
+
+
+def _check_run_folder(out, res, method):
+    """The run folder format of the evaluation runs: the summary agrees with the trainer's own metrics."""
+    from bishtorch.eval.report import write_report
+    from bishtorch.eval.summary import load_run
+
+    run = load_run(out)
+    assert run["method"] == method and run["table"] == "III" and run["status"] == "complete"
+    s = run["summary"]
+    assert s["complete"] and s["n_clouds"] == 6
+    assert s["cat_acc"] == pytest.approx(res["repetitions"][0]["cat_acc"])
+    if "seg_acc" in res["repetitions"][0]:
+        assert s["seg_acc"] == pytest.approx(res["repetitions"][0]["seg_acc"])
+    else:
+        assert s["seg_acc"] is None  # no segmenter: no points counted
+    files = write_report([out], out / "report", log=None)
+    md = next(f for f in files if f.suffix == ".md").read_text()
+    assert f"| {method} " in md or f"{method} |" in md
 
 
 def test_cli_transfer_tiny(tmp_path):
@@ -243,3 +263,4 @@ def test_cli_transfer_tiny(tmp_path):
     assert res["method"] == "PointNet-TL"
     assert res["pretrain_source"]["cls"].startswith("procedural:seed=10000,")  # data seed 0 + offset 10,000
     assert (out / "pretrain" / "cls" / "best.pt").is_file() and "seg_acc" not in res["folds"][0]["metrics"]
+    _check_run_folder(out, res, "PointNet-TL")
