@@ -6,12 +6,13 @@ from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.config.schema import DemoCfg, EvalCfg
+from bishtorch.grasp.hand import HandCfg
 from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
 
 SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg}
 # Groups not (yet) used by a primary config compose on their own into their settings dataclass.
-GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg}
+GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg, "hand": HandCfg}
 # Groups in the global package set keys elsewhere: what each option must have set.
 GLOBAL_GROUPS = {
     "mode": lambda cfg, option: cfg.render.mode == cfg.bank.mode == cfg.bish.mode == option,
@@ -70,6 +71,7 @@ def test_typo_names_the_key():
 
 
 def test_paper_tables_sweep_the_paper_settings():
+    from bishtorch.pipeline.views import view_rotations
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
@@ -85,5 +87,5 @@ def test_paper_tables_sweep_the_paper_settings():
     for name, (size, kd, kt, views) in {"pi1": (256, 5, 10, 40), "pi2": (512, 5, 10, 40), "pi3": (256, 10, 20, 40),
                                          "pi4": (256, 5, 10, 24), "pi5": (256, 5, 10, 60)}.items():
         cfg = build(EvalCfg, compose("evaluate", [f"params={name}"]))
-        n_views = 40 if cfg.views.kind == "grid" else cfg.views.num_views
+        n_views = len(view_rotations(cfg.views))
         assert (cfg.render.image_size, cfg.bank.k_data, cfg.bish.k_test, n_views) == (size, kd, kt, views)

@@ -24,7 +24,9 @@ class DataCfg:
 
     Attributes:
         name: short name of this dataset choice, for run folders and reports (e.g. ``"psb15"``).
-        source: ``"procedural"`` (generated, no download: the embedded default) or ``"psb"``.
+        source: ``"procedural"`` (generated, no download: the embedded default), ``"psb"``, or ``"rd_sim"`` (a
+            simulated RD-like dataset built by :func:`bishtorch.scene.rd_dataset.build_rd_dataset`; the
+            surfel settings and ``orientation`` do not apply, its clouds are the scanned ones).
         categories: category names to keep (``None`` = all of the source).
         per_category: procedural objects per category.
         seed: procedural generation seed.
@@ -34,10 +36,12 @@ class DataCfg:
         cache_dir: surfel cache folder (``None`` = ``$BISHTORCH_CACHE`` or ``<repo>/.cache``).
         orientation: ``"as_distributed"`` (the paper) or ``"pca"`` (each cloud rotated into its principal
             axes, :mod:`bishtorch.data.orient`; uses the points only).
+        rd_root: folder of the simulated RD-like dataset (``source="rd_sim"``).
+        rd_fraction: its scan completeness level (0.25, 0.5, 0.75 or 1.0 as built).
     """
 
     name: str = "procedural"
-    source: Literal["procedural", "psb"] = "procedural"
+    source: Literal["procedural", "psb", "rd_sim"] = "procedural"
     categories: list[str] | None = None
     per_category: int = 5
     seed: int = 0
@@ -47,6 +51,8 @@ class DataCfg:
                                                                   half_diagonal_m=None, radius_rule="knn"))
     cache_dir: str | None = None
     orientation: Literal["as_distributed", "pca"] = "as_distributed"
+    rd_root: str | None = None
+    rd_fraction: float = 1.0
 
 
 class Fold(NamedTuple):
@@ -99,7 +105,8 @@ def load_meshes(cfg: DataCfg, progress: bool = False) -> list[LabeledMesh]:
 
         meshes = PSBDataset(cfg.psb_root, verify=cfg.verify_checksums).load(cfg.categories, progress=progress)
     else:
-        raise ValueError(f"data.source must be 'procedural' or 'psb', got {cfg.source!r}")
+        raise ValueError(f"load_meshes: data.source must be 'procedural' or 'psb', got {cfg.source!r} "
+                         "(rd_sim datasets hold scanned clouds: use ObjectDataset.from_cfg)")
     return sorted(meshes, key=lambda m: (m.category, m.name))
 
 
@@ -127,6 +134,13 @@ class ObjectDataset:
 
     @classmethod
     def from_cfg(cls, cfg: DataCfg, progress: bool = False) -> "ObjectDataset":
+        if cfg.source == "rd_sim":
+            from bishtorch.scene.rd_dataset import RDSimDataset
+
+            if cfg.rd_root is None:
+                raise ValueError("data.source=rd_sim needs data.rd_root (a folder built by "
+                                 "bishtorch.scene.rd_dataset.build_rd_dataset)")
+            return RDSimDataset(cfg.rd_root, cfg.rd_fraction, cfg.categories)
         return cls(load_meshes(cfg, progress), cfg.surfels, cfg.cache_dir, cfg.orientation)
 
     def __len__(self) -> int:

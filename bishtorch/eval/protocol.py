@@ -16,6 +16,18 @@ Time per cloud is the sum of the per-cloud stages as run here: rendering (at tes
 cutting (batched over a few clouds in the shared pass, divided by the batch size), categorization and
 segmentation (one cloud at a time).
 
+Completeness protocol (paper Fig. 10-12; options ``test_fraction`` and ``view_filter`` of :class:`ProtocolCfg`,
+on a dataset with scan levels such as :class:`~bishtorch.scene.rd_dataset.RDSimDataset`): the store and the banks
+are built from the dataset's own clouds (``data.rd_fraction``, the full scans at 1.0), and each test object is
+replaced by its cloud at completeness ``test_fraction``; with ``view_filter`` its views are masked by
+:func:`~bishtorch.scene.viewpoint_filter.viewpoint_filter` against that level's scan poses and that scene's fused
+map (condition 4 runs against the real scene). A test cloud that is not the store's is rendered and its ``K_t``
+slabs are cut at test time (both timed in the record); an object not observed at that level is listed in the fold
+file's ``not_observed`` instead of ``clouds``. Each cloud's record then also holds ``fraction``, ``view_filter``,
+``views_kept`` (virtual views the mask keeps; all of them without the filter), ``views_used`` (kept views with a
+non-empty silhouette) and ``filter_fallback`` (the filter accepted no view and fell back to all). With both options
+off nothing of this runs and the fold files are as before.
+
 Outputs (atomic JSON, resumable): ``run.json``, ``folds/rXX_fY.json`` per finished fold (a fold that crashes
 writes its traceback and the others go on), ``examples/<name>.npz`` for a few clouds per category and
 ``summary.json`` (:mod:`bishtorch.eval.summary`). A fold whose file exists is not recomputed.
@@ -24,6 +36,7 @@ writes its traceback and the others go on), ``examples/<name>.npz`` for a few cl
 import io
 import time
 import traceback
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -36,9 +49,9 @@ from tqdm.auto import tqdm
 from bishtorch.data.dataset import Fold, ObjectDataset, stratified_folds
 from bishtorch.device import synchronize
 from bishtorch.ops.slabs import cut_slabs_hv
-from bishtorch.pipeline.bank import ImageBank
+from bishtorch.pipeline.bank import ImageBank, render_bank_views
 from bishtorch.pipeline.match import select_slabs
-from bishtorch.pipeline.render import label_images, render_views
+from bishtorch.pipeline.render import render_views
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.provenance import git_commit, read_json, write_bytes, write_json
 from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
@@ -56,6 +69,9 @@ class ProtocolCfg:
         seed: first fold seed.
         examples_per_category: test clouds per category whose predicted labels are saved (first repetition).
         batch_clouds: clouds rendered per call in the shared pass.
+        test_fraction: completeness level of the test clouds (module docstring); ``None`` = the dataset's own
+            clouds. Needs a dataset with scan levels (``data=rd_sim``).
+        view_filter: mask each test cloud's views with the viewpoint-aware filter (its scan poses and scene map).
     """
 
     folds: int = 4
@@ -63,6 +79,17 @@ class ProtocolCfg:
     seed: int = 0
     examples_per_category: int = 2
     batch_clouds: int = 4
+    test_fraction: float | None = None
+    view_filter: bool = False
+
+    def __post_init__(self):
+        if self.test_fraction is not None and not 0 < self.test_fraction <= 1:
+            raise ValueError(f"test_fraction must be in (0, 1] or None, got {self.test_fraction}")
+
+    @property
+    def completeness(self) -> bool:
+        """True when the completeness options are on (test clouds at a scan level, or the viewpoint filter)."""
+        return self.test_fraction is not None or self.view_filter
 
 
 class ViewStore(NamedTuple):
@@ -94,32 +121,23 @@ def build_view_store(clouds: list[SurfelCloud], cfg: SegmenterCfg, batch_clouds:
     if order != list(range(len(clouds))):
         raise ValueError("build_view_store: clouds must be sorted by (category, name)")
     test_h, test_v, cut_s, bank_h, bank_v = [], [], [], [], []
-    labels = None                                                  # [O * V, H, W] int8, filled in place
-    bar = tqdm(total=len(clouds), desc="render + slabs", unit="cloud", disable=not progress)
-    for lo in range(0, len(clouds), batch_clouds):
-        part = clouds[lo:lo + batch_clouds]
-        batch = CloudBatch.from_clouds(part)
-        idx = render_views(batch, cfg.views, cfg.render).index                 # [b, V, H, W]
-        synchronize(idx.device)
+    labels, lo = None, 0                                           # [O * V, H, W] int8, filled in place
+    for chunk in render_bank_views(clouds, cfg.views, cfg.render, cfg.bank, batch_clouds, progress):
+        b, V, H, W = chunk.index.shape
         t1 = time.perf_counter()
-        b, V, H, W = idx.shape
-        sil = (idx >= 0).reshape(b * V, H, W)
-        th, tv = cut_slabs_hv(sil, cfg.bish.k_test, cfg.bish.mode)
+        th, tv = cut_slabs_hv((chunk.index >= 0).flatten(0, 1), cfg.bish.k_test, cfg.bish.mode)
         t2 = time.perf_counter()
-        lab = label_images(idx, batch.labels).reshape(b * V, H, W)
-        bh, bv = cut_slabs_hv(lab >= 0, cfg.bank.k_data, cfg.bank.mode)
         if labels is None:
-            labels = torch.empty((len(clouds) * V, H, W), dtype=torch.int8, device=lab.device)
-        labels[lo * V:(lo + b) * V] = lab
-        bank_h.append(bh)
-        bank_v.append(bv)
+            labels = torch.empty((len(clouds) * V, H, W), dtype=torch.int8, device=chunk.labels.device)
+        labels[lo * V:(lo + b) * V] = chunk.labels
+        lo += b
+        bank_h.append(chunk.slabs_h)
+        bank_v.append(chunk.slabs_v)
         for i in range(b):
-            views = torch.arange(i * V, (i + 1) * V, device=idx.device)
+            views = torch.arange(i * V, (i + 1) * V, device=chunk.index.device)
             test_h.append(select_slabs(th, views))
             test_v.append(select_slabs(tv, views))
             cut_s.append((t2 - t1) / b)
-        bar.update(b)
-    bar.close()
     bank = ImageBank.from_parts(clouds, labels, concat_slabs(bank_h), concat_slabs(bank_v),
                                 cfg.views, cfg.render, cfg.bank)
     dist = bank.object_distances(cfg.bank.mode, progress)
@@ -142,14 +160,38 @@ def fold_bank(store: ViewStore, train: np.ndarray, cfg: SegmenterCfg) -> ImageBa
 
 
 class CloudResult(NamedTuple):
-    """One test cloud's outcome (what a fold file stores) and its final labels."""
+    """One test cloud's outcome (what a fold file stores) and its final labels (of ``cloud`` when given, else of
+    the store's cloud)."""
 
     record: dict
     labels: Tensor
+    cloud: SurfelCloud | None = None
 
 
-def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj: int) -> CloudResult:
-    """Categorize and segment object ``obj`` of the store (its cloud ``cloud``) with a fold's segmenter."""
+class TestCloud(NamedTuple):
+    """A test object's input under the completeness protocol (module docstring).
+
+    Attributes:
+        cloud: the test cloud (at the test level, on the segmenter's device).
+        own: True when it is the store's cloud (its stored ``K_t`` slabs are used), else they are cut at test time.
+        views: ``[V]`` bool mask of the viewpoint filter, or ``None`` (every view).
+        filter_s: seconds of the viewpoint filter.
+        info: extra record fields (``fraction``, ``view_filter``, ``views_kept``, ``filter_fallback``).
+    """
+
+    cloud: SurfelCloud
+    own: bool
+    views: Tensor | None
+    filter_s: float
+    info: dict
+
+
+def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj: int,
+                   test_cloud: TestCloud | None = None) -> CloudResult:
+    """Categorize and segment object ``obj`` of the store (its cloud ``cloud``) with a fold's segmenter;
+    ``test_cloud`` (completeness protocol) replaces the cloud, its slabs and its views."""
+    if test_cloud is not None:
+        return _evaluate_test_cloud(seg, store, obj, test_cloud)
     dev = seg.bank.labels.device
     t0 = time.perf_counter()
     index = render_views(CloudBatch.from_clouds([cloud]), seg.cfg.views, seg.cfg.render).index  # [1, V, H, W]
@@ -177,20 +219,118 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
     return CloudResult(record, labels)
 
 
+def _evaluate_test_cloud(seg: BishSegmenter, store: ViewStore, obj: int, tc: TestCloud) -> CloudResult:
+    """:func:`evaluate_cloud` on a completeness-protocol test cloud (its own slabs cut here unless ``tc.own``)."""
+    dev = seg.bank.labels.device
+    cloud = tc.cloud
+    t0 = time.perf_counter()
+    index = render_views(CloudBatch.from_clouds([cloud]), seg.cfg.views, seg.cfg.render).index  # [1, V, H, W]
+    synchronize(dev)
+    tr = time.perf_counter()
+    if tc.own:
+        h, v, cut0 = store.test_h[obj], store.test_v[obj], store.cut_s[obj]
+    else:
+        h, v = cut_slabs_hv((index >= 0).flatten(0, 1), seg.cfg.bish.k_test, seg.cfg.bish.mode)
+        cut0 = 0.0
+    test = seg.test_views(index, h, v, views=tc.views)
+    t1 = time.perf_counter()
+    scores = seg.categorize_views(test)
+    c = int(scores[0].argmin())
+    synchronize(dev)
+    t2 = time.perf_counter()
+    pred = seg.segment_views(cloud, test, 0, c)
+    labels = pred.labels.cpu()
+    t3 = time.perf_counter()
+    gt = cloud.labels.cpu()
+    known = gt >= 0
+    right = pred.category == cloud.category
+    times = {"filter": tc.filter_s, "render": tr - t0, "cut": cut0 + (t1 - tr), "categorize": t2 - t1,
+             "segment": t3 - t2}
+    times["total"] = sum(times.values())
+    record = {"name": cloud.name, "category": cloud.category, "predicted": pred.category,
+              "num_points": int(known.sum()),
+              "num_correct": int((labels[known] == gt[known]).sum()) if right else None,
+              "time_s": times, **tc.info, "views_used": int(test.valid.sum())}
+    return CloudResult(record, labels, cloud)
+
+
+class _TestLevel:
+    """The completeness protocol's source of test clouds: the dataset at ``protocol.test_fraction``, the scan
+    poses of that level and its scene maps (module docstring)."""
+
+    def __init__(self, dataset: ObjectDataset, protocol: ProtocolCfg):
+        frac = protocol.test_fraction
+        if not hasattr(dataset, "at_level") or (protocol.view_filter and not hasattr(dataset, "scan_poses")):
+            raise ValueError(f"protocol.test_fraction / protocol.view_filter need a dataset with scan levels, "
+                             f"scan poses and scene maps (data=rd_sim); got {type(dataset).__name__}")
+        self.dataset = dataset
+        self.level = dataset if frac is None else dataset.at_level(frac)
+        self.fraction = float(self.level.fraction)
+        self.view_filter = protocol.view_filter
+        self.index = {n: j for j, n in enumerate(self.level.names)}
+        self._poses = None
+
+    def get(self, obj: int, cfg: SegmenterCfg, device: torch.device) -> TestCloud | None:
+        """Object ``obj``'s test input, ``None`` when it was not observed at the level."""
+        j = self.index.get(self.dataset.names[obj])
+        if j is None:
+            return None
+        own = self.level is self.dataset
+        cloud = self.level.cloud(j).to(device)
+        views, fallback, filter_s = None, False, 0.0
+        if self.view_filter:
+            from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
+
+            if self._poses is None:
+                self._poses = self.level.scan_poses()
+            t0 = time.perf_counter()
+            with warnings.catch_warnings():      # the fallback is recorded per cloud instead
+                warnings.simplefilter("ignore", RuntimeWarning)
+                flt = viewpoint_filter(cloud, self._poses.to(device), self.level.scene_map(j), ViewFilterCfg(),
+                                       cfg.views, cfg.render)
+            synchronize(device)
+            filter_s = time.perf_counter() - t0
+            views, fallback = flt.mask, bool(flt.fallback)
+        n_views = int(views.sum()) if views is not None else _num_views(cfg)
+        info = {"fraction": self.fraction, "view_filter": self.view_filter, "views_kept": n_views,
+                "filter_fallback": fallback}
+        return TestCloud(cloud, own, views, filter_s, info)
+
+
+def _num_views(cfg: SegmenterCfg) -> int:
+    from bishtorch.pipeline.views import view_rotations
+
+    return int(view_rotations(cfg.views).shape[0])
+
+
 def run_fold(store: ViewStore, dataset: ObjectDataset, fold: Fold, cfg: SegmenterCfg, device: torch.device,
-             progress: bool = False, on_cloud=None) -> dict:
-    """Evaluate the test objects of one fold; ``on_cloud(obj, CloudResult)`` is called after each."""
+             progress: bool = False, on_cloud=None, tests: _TestLevel | None = None) -> dict:
+    """Evaluate the test objects of one fold; ``on_cloud(obj, CloudResult)`` is called after each.
+
+    ``tests`` (completeness protocol) gives each test object's cloud, slabs and views; objects it has not
+    observed are listed under ``not_observed``.
+    """
     t0 = time.perf_counter()
     bank = fold_bank(store, fold.train, cfg).to(device)
     seg = BishSegmenter(bank, cfg)
     bank_s = time.perf_counter() - t0
-    records = []
+    records, unseen = [], []
     for obj in tqdm(fold.test.tolist(), desc="clouds", unit="cloud", leave=False, disable=not progress):
-        res = evaluate_cloud(seg, store, dataset.cloud(obj).to(device), obj)
+        if tests is None:
+            res = evaluate_cloud(seg, store, dataset.cloud(obj).to(device), obj)
+        else:
+            tc = tests.get(obj, cfg, device)
+            if tc is None:
+                unseen.append(dataset.names[obj])
+                continue
+            res = evaluate_cloud(seg, store, tc.cloud, obj, tc)
         records.append(res.record)
         if on_cloud is not None:
             on_cloud(obj, res)
-    return {"bank_s": bank_s, "wall_s": time.perf_counter() - t0, "clouds": records}
+    out = {"bank_s": bank_s, "wall_s": time.perf_counter() - t0, "clouds": records}
+    if tests is not None:
+        out["not_observed"] = unseen
+    return out
 
 
 def fold_path(run_dir: Path, rep: int, fold: int) -> Path:
@@ -217,6 +357,7 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
     paths = [fold_path(run_dir, r, k) for r in range(protocol.repetitions) for k in range(protocol.folds)]
     if not plan:
         return paths
+    tests = _TestLevel(dataset, protocol) if protocol.completeness else None
     clouds = [c.to(device) for c in dataset.clouds(progress=progress)]
     store = build_view_store(clouds, SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish),
                              protocol.batch_clouds, progress)
@@ -225,11 +366,14 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
     for rep, seed, k, fold, path in tqdm(plan, desc="folds", unit="fold", disable=not progress):
         def save_example(obj: int, res: CloudResult, rep=rep) -> None:
             if rep == 0 and obj in examples:
-                _write_example(run_dir / "examples" / f"{res.record['name']}.npz", clouds[obj], res)
+                cloud = clouds[obj] if res.cloud is None else res.cloud
+                _write_example(run_dir / "examples" / f"{res.record['name']}.npz", cloud, res)
         head = {"rep": rep, "seed": seed, "fold": k, "commit": commit, "dirty_worktree": dirty,
                 "test": [dataset.names[i] for i in fold.test]}
+        if tests is not None:
+            head |= {"test_fraction": tests.fraction, "view_filter": tests.view_filter}
         try:
-            out = run_fold(store, dataset, fold, cfg, device, progress, save_example)
+            out = run_fold(store, dataset, fold, cfg, device, progress, save_example, tests)
             write_json(path, {**head, **out, "error": None})
         except Exception:  # noqa: BLE001 - a crashed fold is recorded, the others go on
             write_json(path, {**head, "clouds": [], "error": traceback.format_exc()})

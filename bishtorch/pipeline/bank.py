@@ -11,13 +11,17 @@ import io
 import json
 import os
 import tempfile
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from bishtorch.device import synchronize
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.pipeline.match import select_slabs
@@ -54,6 +58,35 @@ def cloud_checksum(cloud: SurfelCloud) -> str:
     for t in (cloud.points, cloud.normals, cloud.radii, cloud.labels):
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
     return h.hexdigest()
+
+
+class BankChunk(NamedTuple):
+    """A batch of rendered bank clouds (:func:`render_bank_views`)."""
+
+    clouds: list[SurfelCloud]
+    index: Tensor            # [b, V, H, W] index images (-1 background)
+    labels: Tensor           # [b * V, H, W] int8 label images (-1 background or unlabelled)
+    slabs_h: Slabs           # [b * V, K_d] slabs of the label images' foreground, both directions
+    slabs_v: Slabs
+    render_s: float          # seconds of rendering the batch
+
+
+def render_bank_views(clouds: list[SurfelCloud], views: ViewsCfg, render: RenderCfg, cfg: BankCfg,
+                      batch_clouds: int, progress: bool = False) -> Iterator[BankChunk]:
+    """Render labelled clouds from the virtual views a few at a time, label and cut their images (``K_d``)."""
+    bar = tqdm(total=len(clouds), desc="render + slabs", unit="cloud", disable=not progress)
+    for lo in range(0, len(clouds), batch_clouds):
+        part = clouds[lo:lo + batch_clouds]
+        batch = CloudBatch.from_clouds(part)
+        t0 = time.perf_counter()
+        index = render_views(batch, views, render).index                                # [b, V, H, W]
+        synchronize(index.device)
+        render_s = time.perf_counter() - t0
+        lab = label_images(index, batch.labels).flatten(0, 1).to(torch.int8)
+        h, v = cut_slabs_hv(lab >= 0, cfg.k_data, cfg.mode)
+        yield BankChunk(part, index, lab, h, v, render_s)
+        bar.update(len(part))
+    bar.close()
 
 
 class BankMismatchError(ValueError):
@@ -135,18 +168,10 @@ class ImageBank:
         order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
         clouds = [clouds[i] for i in order]
         lab_chunks, sh, sv = [], [], []
-        bar = tqdm(total=len(clouds), desc="bank", unit="cloud", disable=not progress)
-        for lo in range(0, len(clouds), cfg.batch_clouds):
-            part = clouds[lo:lo + cfg.batch_clouds]
-            batch = CloudBatch.from_clouds(part)
-            lab = label_images(render_views(batch, views, render).index, batch.labels)      # [b, V, H, W]
-            lab = lab.flatten(0, 1)
-            h, v = cut_slabs_hv(lab >= 0, cfg.k_data, cfg.mode)
-            lab_chunks.append(lab.to(torch.int8))
-            sh.append(h)
-            sv.append(v)
-            bar.update(len(part))
-        bar.close()
+        for chunk in render_bank_views(clouds, views, render, cfg, cfg.batch_clouds, progress):
+            lab_chunks.append(chunk.labels)
+            sh.append(chunk.slabs_h)
+            sv.append(chunk.slabs_v)
         bank = cls.from_parts(clouds, torch.cat(lab_chunks, 0), concat_slabs(sh), concat_slabs(sv), views, render, cfg)
         if prototypes:
             bank.prototypes = bank.choose_prototypes(cfg.k_proto, cfg.proto_seed, cfg.mode, progress)

@@ -56,6 +56,8 @@ class ViewFilterCfg:
         all_pairs: test occlusion for every pair, not only those passing conditions 1-3.
         on_empty: ``"all"``, ``"none"`` or ``"raise"`` when no view survives (module docstring).
         max_elems: bound on ``segments x points x 3`` elements per occlusion chunk.
+        cell_size: edge [m] of the cells that bin the occluders so that only surfels near a segment are tested
+            (same result, faster; :func:`segments_occluded`); ``None`` = test all pairs.
     """
 
     alpha_max: float = math.pi / 6
@@ -70,12 +72,15 @@ class ViewFilterCfg:
     all_pairs: bool = False
     on_empty: str = "all"
     max_elems: int = 2**24
+    cell_size: float | None = 0.04
 
     def __post_init__(self):
         if self.on_empty not in ("all", "none", "raise"):
             raise ValueError(f"on_empty must be 'all', 'none' or 'raise', got {self.on_empty!r}")
         if not 0 <= self.r_min < self.r_max or self.min_hits < 1:
             raise ValueError("need 0 <= r_min < r_max and min_hits >= 1")
+        if self.cell_size is not None and not self.cell_size > 0:
+            raise ValueError(f"cell_size must be positive or None, got {self.cell_size}")
 
 
 class ViewGeometry(NamedTuple):
@@ -173,19 +178,22 @@ def segments_occluded(start: Tensor, end: Tensor, points: Tensor, radii: Tensor 
                       cfg: ViewFilterCfg = ViewFilterCfg()) -> Tensor:
     """Condition 4's test: does some surfel lie on each segment ``start -> end``?
 
+    With ``cfg.cell_size`` set (the default), the surfels are first binned into cubic cells and only the
+    surfels of cells that can reach a segment are tested (:func:`_hits_grid`); the per-(segment, surfel) test
+    is the same, so the result equals the all-pairs test (``cell_size=None``, :func:`_hits_dense`).
+
     Args:
         start, end: ``[S, 3]`` segment ends (sensor centre, ``O_A``).
         points: ``[N, 3]`` surfel centres.
         radii: ``[N]`` surfel radii (or one float).
-        cfg: ``radius_scale``, ``min_radius``, ``end_margin``, ``min_hits``, ``max_elems``.
+        cfg: ``radius_scale``, ``min_radius``, ``end_margin``, ``min_hits``, ``max_elems``, ``cell_size``.
 
     Returns:
         ``[S]`` bool, True = occluded (at least ``min_hits`` surfels in the capsule, module docstring).
     """
     S, N = start.shape[0], points.shape[0]
-    hits = torch.zeros(S, dtype=torch.long, device=start.device)
     if S == 0 or N == 0:
-        return hits > 0
+        return torch.zeros(S, dtype=torch.bool, device=start.device)
     pts = points.to(start)
     rad = torch.as_tensor(radii, dtype=start.dtype, device=start.device).expand(N)
     thr = torch.maximum(cfg.radius_scale * rad, torch.tensor(cfg.min_radius, dtype=start.dtype,
@@ -193,16 +201,85 @@ def segments_occluded(start: Tensor, end: Tensor, points: Tensor, radii: Tensor 
     d = end - start                                                           # [S, 3]
     len2 = (d * d).sum(-1).clamp(min=torch.finfo(start.dtype).tiny)           # [S]
     t_max = (1.0 - cfg.end_margin / len2.sqrt()).clamp(min=0.0)               # [S]
-    step = max(1, cfg.max_elems // (3 * S))
-    for n0 in range(0, N, step):
-        q = pts[n0:n0 + step]                                                 # [n, 3]
-        rel = q[None] - start[:, None, :]                                     # [S, n, 3]
-        t = (rel * d[:, None, :]).sum(-1) / len2[:, None]                     # [S, n]
-        perp = rel - t[..., None] * d[:, None, :]
-        dist = torch.linalg.vector_norm(perp, dim=-1)
-        on = (t >= 0) & (t <= t_max[:, None]) & (dist < thr[None, n0:n0 + step])
-        hits += on.sum(-1)
+    seg = (start, d, len2, t_max)
+    if cfg.cell_size is None:
+        hits = _hits_dense(seg, pts, thr, cfg.max_elems)
+    else:
+        hits = _hits_grid(seg, pts, thr, cfg.cell_size, cfg.max_elems)
     return hits >= cfg.min_hits
+
+
+def _on_segment(rel: Tensor, d: Tensor, len2: Tensor, t_max: Tensor, thr: Tensor) -> Tensor:
+    """The per-pair test (broadcasting): ``rel = q - start [..., 3]`` within ``thr`` of ``start + t d``,
+    ``0 <= t <= t_max``."""
+    t = (rel * d).sum(-1) / len2
+    dist = torch.linalg.vector_norm(rel - t[..., None] * d, dim=-1)
+    return (t >= 0) & (t <= t_max) & (dist < thr)
+
+
+def _hits_dense(seg: tuple, pts: Tensor, thr: Tensor, max_elems: int) -> Tensor:
+    """``[S]`` surfels on each segment, all ``S x N`` pairs tested (chunked over the surfels)."""
+    start, d, len2, t_max = seg
+    S, N = start.shape[0], pts.shape[0]
+    hits = torch.zeros(S, dtype=torch.long, device=start.device)
+    step = max(1, max_elems // (3 * S))
+    for n0 in range(0, N, step):
+        rel = pts[None, n0:n0 + step] - start[:, None, :]                     # [S, n, 3]
+        on = _on_segment(rel, d[:, None, :], len2[:, None], t_max[:, None], thr[None, n0:n0 + step])
+        hits += on.sum(-1)
+    return hits
+
+
+def _hits_grid(seg: tuple, pts: Tensor, thr: Tensor, cell: float, max_elems: int) -> Tensor:
+    """``[S]`` surfels on each segment, testing only the surfels of cells near it.
+
+    Surfels are binned into cubes of edge ``cell`` over their bounding box (``cell`` doubled until the box holds
+    at most ``8 N`` cells; no sorting). A surfel ``j`` on a segment lies within ``thr_j`` of a point of it, so the
+    centre ``c`` of its cell lies within ``R_c = sqrt(3) / 2 * cell + max_{j in c} thr_j`` of the segment
+    (triangle inequality): cells farther than ``R_c`` (plus a rounding margin) are skipped, and the surfels of
+    the other cells go through the same per-pair test as :func:`_hits_dense`.
+    """
+    start, d, len2, t_max = seg
+    S, N, dev = start.shape[0], pts.shape[0], start.device
+    lo, hi = torch.aminmax(pts, dim=0)
+    while True:
+        dims = ((hi - lo) / cell).floor().long() + 1
+        if int(dims.prod()) <= max(8 * N, 64):
+            break
+        cell *= 2.0
+    ijk = torch.minimum(((pts - lo) / cell).floor().long(), dims - 1)
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]          # [N] cell id
+    G = int(dims.prod())
+    r_max = torch.zeros(G, dtype=pts.dtype, device=dev).scatter_reduce_(0, key, thr, "amax", include_self=False)
+    occ = torch.nonzero(torch.bincount(key, minlength=G)).flatten()            # [C] occupied cells
+    zc = occ % dims[2]
+    yc = (occ // dims[2]) % dims[1]
+    xc = occ // (dims[2] * dims[1])
+    centre = lo + (torch.stack([xc, yc, zc], 1).to(pts.dtype) + 0.5) * cell  # [C, 3]
+    margin = 1e-3 * cell + 64 * torch.finfo(pts.dtype).eps * (1.0 + float(torch.maximum(lo.abs(), hi.abs()).max()))
+    bound = r_max[occ] + (0.5 * 3 ** 0.5 * cell + margin)                    # [C]
+    slot = torch.empty(G, dtype=torch.long, device=dev)
+    slot[occ] = torch.arange(occ.shape[0], device=dev)
+    cid = slot[key]                                                           # [N] occupied-cell index
+    # Coarse: distance of every occupied cell's centre to every segment (clamped to [0, t_max]).
+    C = occ.shape[0]
+    near = torch.empty(S, C, dtype=torch.bool, device=dev)
+    step = max(1, max_elems // (3 * S))
+    for c0 in range(0, C, step):
+        rel = centre[None, c0:c0 + step] - start[:, None, :]                  # [S, c, 3]
+        t = torch.minimum(((rel * d[:, None, :]).sum(-1) / len2[:, None]).clamp(min=0.0), t_max[:, None])
+        dist = torch.linalg.vector_norm(rel - t[..., None] * d[:, None, :], dim=-1)
+        near[:, c0:c0 + step] = dist < bound[None, c0:c0 + step]
+    hits = torch.zeros(S, dtype=torch.long, device=dev)
+    cand = torch.nonzero(near.any(0)[cid]).flatten()                          # [M] surfels near some segment
+    # Fine: the dense test on the (segment, surfel) pairs of near cells, chunked over the surfels.
+    for m0 in range(0, cand.shape[0], step):
+        j = cand[m0:m0 + step]
+        s_, k = torch.nonzero(near[:, cid[j]], as_tuple=True)
+        j_ = j[k]
+        on = _on_segment(pts[j_] - start[s_], d[s_], len2[s_], t_max[s_], thr[j_])
+        hits += torch.bincount(s_[on], minlength=S)
+    return hits
 
 
 def viewpoint_filter(cluster, scan_poses: Tensor, surfels=None, cfg: ViewFilterCfg = ViewFilterCfg(),
