@@ -206,3 +206,25 @@ def rotation_vector(R: Tensor) -> Tensor:
         col = col / col.norm(dim=1, keepdim=True).clamp_min(1e-12)
         vec[near_pi] = col * torch.pi
     return vec
+
+
+def link_poses(robot: Robot, q: Tensor, opening: Tensor | float | None = None) -> Tensor:
+    """Batch-first FK of every frame in one ``forward_kinematics_tensor`` call (differentiable in ``q``).
+
+    Args:
+        robot: the arm.
+        q: ``[B, 6]`` arm joints [rad].
+        opening: gripper opening [m], scalar or ``[B]`` (default 0 = closed).
+
+    Returns:
+        ``[B, F, 4, 4]`` transforms ``base_link <- frame``, frames in the order of ``robot.frames``.
+    """
+    out = robot.chain.forward_kinematics_tensor(robot._full(q, opening))  # [F, B, 4, 4]
+    idx = [robot.chain.frame_to_idx[n] for n in robot.frames]
+    return out[idx].transpose(0, 1)
+
+
+def jacobian_and_pose(robot: Robot, q: Tensor, frame: str = "grasp_frame") -> tuple[Tensor, Tensor]:
+    """``q [B, 6]`` -> ``(J [B, 6, 6], T [B, 4, 4])``: :meth:`Robot.jacobian` and the pose of ``frame`` from
+    one FK pass (what a DLS iteration needs)."""
+    return robot._serial_chain(frame).jacobian(q, ret_eef_pose=True)
