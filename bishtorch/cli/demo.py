@@ -4,17 +4,30 @@ Generates a small part-labelled dataset, holds one object out, builds the BiSH-P
 renders the held-out object from the virtual views, categorizes and segments it, and writes under ``out_dir``:
 ``silhouettes.png`` and ``labels.png`` (its views), ``segmentation.png`` (ground truth beside the transferred
 labels, per view), ``cloud.ply`` and ``cloud_predicted.ply`` (points coloured by part) and ``summary.json``.
+
+Then (``scene.enabled``, the default) the scene part: two procedural objects that are not in the bank (other shape
+seeds) are placed on the table and scanned along the default scan path (``configs/scan/default.yaml``, 4 poses per
+arc: 8 poses) by the Astra-S-like camera at half resolution (320 x 240, same field of view), with the depth
+noise; the scan is written as an MCAP recording and read back (the input of the rest, as ``bishtorch
+segment-scene`` reads it), TSDF-fused, the table plane removed, the objects clustered, and every cluster
+categorized and segmented by the viewpoint-aware BiSH-PA against the bank of all the dataset's objects (cached,
+so that ``segment-scene`` reuses it). Writes ``scene.png``, ``scene_segmented.ply``, ``scan.mcap`` (the recording
+with the derived data: fused map, clusters, parts) and the per-phase seconds under ``summary["scene"]``.
+``bishtorch segment-scene outputs/demo/scan.mcap`` gives the same clusters and labels.
 """
 
+import dataclasses
 import json
 import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from bishtorch import viz
+from bishtorch.cli.scene import DemoSceneCfg
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.config.schema import DemoCfg
 from bishtorch.data.dataset import ObjectDataset
@@ -24,8 +37,9 @@ from bishtorch.pipeline.render import label_images
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 
 
-def run(cfg: DemoCfg) -> dict:
-    """Run the demo with typed settings; returns the summary written to ``summary.json``."""
+def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None) -> dict:
+    """Run the demo with typed settings (``scene``: the scene part, ``None`` or disabled = none); returns the
+    summary written to ``summary.json``."""
     device = resolve_device(cfg.device)
     out = os.path.abspath(cfg.out_dir)
     os.makedirs(out, exist_ok=True)
@@ -39,8 +53,15 @@ def run(cfg: DemoCfg) -> dict:
     cloud = dataset.cloud(i).to(device)
     bank_clouds = [dataset.cloud(j).to(device) for j in range(len(dataset)) if j != i]
     seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
+    with_scene = scene is not None and scene.enabled
     t_bank = time.perf_counter()
-    segmenter = BishSegmenter.build(bank_clouds, seg_cfg, progress=True)
+    if with_scene:   # one bank of all objects (for the scene); the held-out object's is that bank without it
+        from bishtorch.cli.scene import bank_without, build_bank
+
+        full_bank, dist = build_bank([dataset.cloud(j).to(device) for j in range(len(dataset))], seg_cfg, True)
+        segmenter = BishSegmenter(bank_without(full_bank, dist, [holdout], cfg.bank), seg_cfg)
+    else:
+        segmenter = BishSegmenter.build(bank_clouds, seg_cfg, progress=True)
     t_bank = time.perf_counter() - t_bank
     t_pred = time.perf_counter()
     test = segmenter.render_test([cloud])
@@ -99,11 +120,76 @@ def run(cfg: DemoCfg) -> dict:
         "device": str(device),
         "files": [str(p) for p in (sil_png, lab_png, seg_png, ply, ply_pred)],
     }
+    if with_scene:
+        summary["scene"] = _scene_part(cfg, scene, BishSegmenter(full_bank, seg_cfg), seg_cfg, out)
+        summary["files"] += summary["scene"]["files"]
+        summary["total_seconds"] = time.perf_counter() - t0
     tmp = os.path.join(out, ".summary.json.tmp")
     with open(tmp, "w") as f:
         json.dump(summary, f, indent=1)
     os.replace(tmp, os.path.join(out, "summary.json"))
     return summary
+
+
+def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cfg: SegmenterCfg, out: str) -> dict:
+    """Scan a two-object scene, record it, read it back, fuse, cluster, segment; write the scene files."""
+    from bishtorch.cli.scene import _ground_truth, bank_cache_path, cluster_records, segment_scan, write_scene_files
+    from bishtorch.data.procedural import make_object
+    from bishtorch.scene.pipeline import simulate_scan
+    from bishtorch.scene.recording import read_recording, recording_to_scan, write_recording
+    from bishtorch.scene.scan_path import make_scan_path
+    from bishtorch.scene.tabletop import make_scene
+
+    sec: dict[str, float] = {}
+    t = time.perf_counter()
+    bank_path = segmenter.save(bank_cache_path(cfg.data, seg_cfg))      # for segment-scene
+    sec["bank_save"] = time.perf_counter() - t
+    t = time.perf_counter()
+    try:
+        path = make_scan_path(sc.scan)
+    except RuntimeError as e:
+        raise ConfigError(f"scene.scan: {e}") from None
+    sec["scan_path"] = time.perf_counter() - t
+    try:
+        objects = [make_object(c, sc.object_seed + i, f"scene_{c}_s{sc.object_seed + i}")
+                   for i, c in enumerate(sc.objects)]
+        scene = make_scene(objects, sc.placement_seed)
+    except ValueError as e:
+        raise ConfigError(f"scene.objects: {e}") from None
+    cam = sc.scaled_camera()
+    t = time.perf_counter()
+    scan = simulate_scan(scene, path, cam, sc.noise, sc.noise_seed, sc.joint_speed, sc.dwell_s)
+    sec["simulate"] = time.perf_counter() - t
+    t = time.perf_counter()
+    start_ns = 1_000_000_000
+    truth = [{"object_id": o.object_id, "name": o.mesh.name, "category": o.category} for o in scene.objects]
+    raw = Path(out) / ".scan.raw.mcap"
+    try:
+        write_recording(raw, scan.frames, None, cam, joint_states=scan.q,
+                        times=(scan.times * 1e9).round().long() + start_ns,
+                        metadata={"scan_start_ns": str(start_ns), "noisy": str(scan.noisy).lower(),
+                                  "noise_seed": str(scan.seed), "scene_objects": json.dumps(truth),
+                                  "source": "bishtorch demo"})
+        rec = read_recording(raw)
+        scan_r, cam_r = recording_to_scan(rec)                            # what segment-scene reads
+        sec["record"] = time.perf_counter() - t
+        res = segment_scan(scan_r, cam_r, segmenter, sc.pipeline)
+        sec.update(res.seconds)
+        clusters = cluster_records(res, segmenter, _ground_truth(rec.metadata))
+        t = time.perf_counter()
+        title = (f"demo scene ({', '.join(o['name'] for o in truth)}): {len(clusters)} clusters, "
+                 + ", ".join(f"{c['name']} {c['category']}" for c in clusters))
+        files = write_scene_files(Path(out), {"png": "scene.png", "ply": "scene_segmented.ply", "mcap": "scan.mcap"},
+                                  res, segmenter, cam_r, scan_r.poses, raw, title,
+                                  {"segmented_by": "bishtorch demo"})
+        sec["write"] = time.perf_counter() - t
+    finally:
+        raw.unlink(missing_ok=True)
+    return {
+        "objects": truth, "camera": dataclasses.asdict(cam), "poses": len(path), "map_points": len(res.surfels),
+        "clusters": clusters, "seconds": sec, "total_seconds": sum(sec.values()), "bank": str(bank_path),
+        "recording": str(files["mcap"]), "files": [str(files[k]) for k in ("png", "ply", "mcap")],
+    }
 
 
 def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category: str,
@@ -127,10 +213,17 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print("usage: bishtorch demo [key=value ...]   e.g. bishtorch demo data.per_category=2 out_dir=/tmp/demo")
         return 0
+    from bishtorch.scene.pipeline import SceneError
+    from bishtorch.scene.recording import RecordingError
+
     try:
-        cfg = build(DemoCfg, compose("demo", argv))
-        summary = run(cfg)
-    except (ConfigError, FileNotFoundError, HydraException) as e:
+        d = compose("demo", argv)
+        scene = build(DemoSceneCfg, d.pop("scene", None) or {}, "scene")
+        cfg = build(DemoCfg, d)
+        if scene.enabled:
+            scene.scaled_camera()                      # bad camera settings fail before any work
+        summary = run(cfg, scene)
+    except (ConfigError, FileNotFoundError, HydraException, SceneError, RecordingError) as e:
         print(f"bishtorch demo: {e}", file=sys.stderr)
         return 2
     acc = summary["point_accuracy"]
@@ -142,6 +235,16 @@ def main(argv: list[str]) -> int:
           f"on {summary['device']}")
     print(f"  point accuracy: {100 * acc:.2f} %" if acc is not None else
           "  point accuracy: not defined (wrong category: the labels belong to another label set)")
+    sc = summary.get("scene")
+    if sc is not None:
+        from bishtorch.cli.scene import _cluster_line
+
+        objs = ", ".join(f"{o['name']} ({o['category']})" for o in sc["objects"])
+        print(f"scene: {objs} scanned from {sc['poses']} poses at {sc['camera']['width']}x{sc['camera']['height']}; "
+              f"{sc['map_points']} fused points, {len(sc['clusters'])} clusters, {sc['total_seconds']:.1f} s")
+        for c in sc["clusters"]:
+            print("  " + _cluster_line(c))
+        print("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in sc["seconds"].items()))
     for p in summary["files"]:
         print(f"  wrote {p}")
     return 0

@@ -9,11 +9,14 @@ import sys
 
 COMMANDS = {
     "demo": ("bishtorch.cli.demo", "Procedural dataset -> render a held-out object -> pictures and PLY"),
+    "segment-scene": ("bishtorch.cli.scene", "Scan recording (MCAP) -> fused map -> clusters -> parts"),
     "golden-check": ("bishtorch.golden.cli", "Compare our kernels with the released C++ golden vectors"),
     "bench": ("bishtorch.cli.bench", "Run the benchmarks and write JSON results"),
     "train": ("baselines.pointnet.cli", "Train / evaluate the PointNet baselines on the shared folds"),
     "evaluate": ("bishtorch.cli.evaluate", "Cross-validated BiSH-PA experiments (Hydra; paper Tables II and III)"),
     "report": ("bishtorch.cli.report", "Collect experiment runs into the Markdown/HTML comparison report"),
+    "rd-build": ("bishtorch.cli.rd_build", "Build the simulated RD-like dataset (scanned procedural objects)"),
+    "trials": ("bishtorch.cli.trials", "The paper's part-based grasping trials (Fig. 11-12, Table IV)"),
 }
 
 

@@ -117,6 +117,17 @@ def fit_table_plane(points: Tensor, cfg: ClusterCfg = ClusterCfg()) -> tuple[Ten
     up /= np.linalg.norm(up)
     remaining = np.arange(len(pts))
     o3d.utility.random.seed(cfg.seed)
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)   # Open3D's RANSAC draws from several threads: seeded, it is reproducible on one
+    try:
+        return _fit_plane(pts, remaining, up, points.device, cfg)
+    finally:
+        o3d.utility.set_max_threads(threads)
+
+
+def _fit_plane(pts: np.ndarray, remaining: np.ndarray, up: np.ndarray, device, cfg: ClusterCfg):
+    import open3d as o3d
+
     for _ in range(cfg.plane_tries):
         if len(remaining) < cfg.ransac_n:
             break
@@ -129,7 +140,7 @@ def fit_table_plane(points: Tensor, cfg: ClusterCfg = ClusterCfg()) -> tuple[Ten
         if model[:3] @ up >= math.cos(math.radians(cfg.max_tilt_deg)):
             inliers = np.zeros(len(pts), bool)
             inliers[remaining[np.asarray(inl, np.int64)]] = True
-            return torch.from_numpy(model), torch.from_numpy(inliers).to(points.device)
+            return torch.from_numpy(model), torch.from_numpy(inliers).to(device)
         remaining = np.delete(remaining, np.asarray(inl, np.int64))
     raise ValueError(f"no plane within {cfg.max_tilt_deg} deg of up={cfg.up} after {cfg.plane_tries} tries")
 
