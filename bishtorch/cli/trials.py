@@ -1,0 +1,82 @@
+"""``bishtorch trials [overrides]``: the paper's part-based grasping trials (Hydra at the edge).
+
+Composes ``configs/trials.yaml`` (groups ``camera`` and ``scan``) with the overrides into
+:class:`~bishtorch.eval.trials.TrialsCfg` (plus ``camera_scale`` and ``image_size``, applied here) and runs
+:func:`~bishtorch.eval.trials.run_trials`: one JSON per trial under ``<out>/trials`` (finished trials are
+skipped on a rerun) and ``<out>/summary.json``; prints the successes per level (Fig. 11), the failures by cause
+(Fig. 12) and the phase times (Table IV).
+"""
+
+import sys
+from dataclasses import replace
+
+from bishtorch.config.convert import ConfigError, build
+
+USAGE = """usage: bishtorch trials [key=value ...]
+  bishtorch trials                                   24 trials -> outputs/trials (resumable)
+  bishtorch trials max_trials=2 camera_scale=0.25 scan.poses_per_arc=3 image_size=64 out=/tmp/tr   a tiny run
+Keys: out, categories, trials_per_category, parts, fractions, seed, max_trials, camera_scale, camera.*, scan.*,
+      rd_root, rd_fraction, image_size, occupancy.*, task.*, threads, progress"""
+
+
+def make_cfg(d: dict):
+    """Composed mapping -> :class:`~bishtorch.eval.trials.TrialsCfg` (``camera_scale`` and ``image_size`` applied)."""
+    from bishtorch.eval.trials import TrialsCfg
+    from bishtorch.pipeline.segmenter import SegmenterCfg
+
+    d = dict(d)
+    scale = float(d.pop("camera_scale", 1.0))
+    size = d.pop("image_size", None)
+    try:
+        cfg = build(TrialsCfg, d)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    if scale != 1.0:
+        c = cfg.camera
+        cam = replace(c, width=max(8, round(c.width * scale)), height=max(6, round(c.height * scale)),
+                      fx=c.fx * scale, fy=c.fy * scale, cx=c.cx * scale, cy=c.cy * scale)
+        cfg = replace(cfg, camera=cam)
+    if size is not None:
+        seg = cfg.segmenter if isinstance(cfg.segmenter, SegmenterCfg) else SegmenterCfg()
+        cfg = replace(cfg, segmenter=replace(seg, render=replace(seg.render, image_size=int(size))))
+    return cfg
+
+
+def format_summary(s: dict) -> str:
+    """The summary's three tables as text."""
+    lines = [f"{s['trials']} trials; bank: {'; '.join(s['bank_source'])}", "successes (Fig. 11):"]
+    for k in ("filter", "no_filter"):
+        lines.append(f"  {k:<9} " + "  ".join(f"{lv}%: {n}" for lv, n in s["successes"][k].items()))
+    lines.append("failures by cause (Fig. 12):")
+    for k in ("filter", "no_filter"):
+        for lv, by in s["failures"][k].items():
+            lines.append(f"  {k:<9} {lv:>3}%: " + ", ".join(f"{c} {n}" for c, n in by.items() if n) or "none")
+    lines.append("time per phase, filter on (Table IV):")
+    for p, t in s["times"].items():
+        if t["n"]:
+            lines.append(f"  {p:<28} {t['mean_s']:.3f} +- {t['std_s']:.3f} s (n={t['n']})")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] in ("-h", "--help", "--usage"):
+        print(USAGE)
+        return 0
+    from bishtorch.cli.hydra_compose import compose
+
+    try:
+        cfg = make_cfg(compose("trials", argv))
+    except ConfigError as e:
+        print(f"bishtorch trials: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - Hydra's override errors: print them, exit 2
+        if type(e).__module__.split(".")[0] not in ("hydra", "omegaconf"):
+            raise
+        print(f"bishtorch trials: {e}", file=sys.stderr)
+        return 2
+    from bishtorch.eval.trials import run_trials
+
+    summary = run_trials(cfg)
+    print(format_summary(summary))
+    print(f"-> {cfg.out}/summary.json")
+    return 0

@@ -1,0 +1,47 @@
+"""Report pieces of the grasping trials: Fig. 11 / Fig. 12 PNGs and Table IV Markdown from a summary."""
+
+import json
+
+from bishtorch.eval.report_trials import paper_results, plot_fig11, plot_fig12, table_iv_markdown
+from bishtorch.task import CAUSES, PHASES
+
+LEVELS = ["25", "50", "75", "100"]
+
+
+def _summary():
+    fails = {s: {lv: {c: (i + j) % 2 for j, c in enumerate(CAUSES)} for i, lv in enumerate(LEVELS)}
+             for s in ("filter", "no_filter")}
+    return {"trials": 4, "levels": LEVELS, "causes": list(CAUSES),
+            "successes": {"filter": dict(zip(LEVELS, [1, 2, 3, 4], strict=True)),
+                          "no_filter": dict(zip(LEVELS, [0, 1, 2, 3], strict=True))},
+            "failures": fails, "times": {p: {"mean_s": 0.5 + i, "std_s": 0.1, "n": 16} for i, p in enumerate(PHASES)},
+            "bank_source": ["test"]}
+
+
+def test_figures_written(tmp_path):
+    s = _summary()
+    f11 = plot_fig11(s, tmp_path / "fig11.png", paper={})
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(s))
+    f12 = plot_fig12(path, tmp_path / "fig12.png", paper={})            # from a file, too
+    for f in (f11, f12):
+        assert f.is_file() and f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 5000
+    # with paper values present, the paper's bars are drawn too (a different picture)
+    ref = {"fig_11": {"filter": {"25": 1}, "no_filter": {"100": 2}}}
+    f11b = plot_fig11(s, tmp_path / "fig11_paper.png", paper=ref)
+    assert f11b.read_bytes() != f11.read_bytes()
+
+
+def test_table_iv_has_paper_values():
+    paper = paper_results()
+    rows = {r["phase"]: r["mean_s"] for r in paper["table_iv"]["rows"]}
+    assert [rows[k] for k in ("Object cluster extraction", "Viewpoint-aware filter",
+                              "Classification and segmentation (BiSH-PA)", "Grasp planning (GPD)",
+                              "Motion planning (MoveIt)")] == [8.35, 0.01, 6.41, 11.14, 10.58]
+    md = table_iv_markdown(_summary())
+    lines = md.splitlines()
+    assert lines[0].startswith("| Phase |") and len([ln for ln in lines if ln.startswith("| ")]) == 2 + len(PHASES)
+    assert "| Object cluster extraction | 0.50 ± 0.10 | 8.35 ± 1.34 |" in md
+    assert "| Motion planning (MoveIt) | 4.50 ± 0.10 | 10.58 ± 3.98 |" in md
+    # without paper values the paper column is '-'
+    assert "| Grasp planning (GPD) | 3.50 ± 0.10 | - |" in table_iv_markdown(_summary(), paper={})

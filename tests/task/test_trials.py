@@ -1,0 +1,65 @@
+"""The grasping-trials runner on 2 tiny trials (small camera, 4 scan poses, 32 px bank): per-trial JSON, the
+summary's tables, and resume (finished trials are skipped)."""
+
+import pytest
+
+from bishtorch.data.surfels import SurfelCfg
+from bishtorch.eval.trials import TrialsCfg, run_trials, summarize, trial_specs
+from bishtorch.grasp import CandidateCfg
+from bishtorch.pipeline.bank import BankCfg
+from bishtorch.pipeline.render import RenderCfg
+from bishtorch.pipeline.segmenter import SegmenterCfg
+from bishtorch.scene.camera import CameraCfg
+from bishtorch.scene.occupancy import OccupancyCfg
+from bishtorch.scene.scan_path import ScanPathCfg
+from bishtorch.task import CAUSES, PHASES, TaskCfg
+
+
+def tiny(out, **kw) -> TrialsCfg:
+    return TrialsCfg(out=str(out), categories=("cup", "hammer"), trials_per_category=1, fractions=(0.5, 1.0),
+                     camera=CameraCfg.from_fov(80, 60, CameraCfg().fov_x_deg, min_range=0.4, max_range=2.0),
+                     scan=ScanPathCfg(poses_per_arc=2, ik_starts=2, ik_iters=60),
+                     occupancy=OccupancyCfg(hi=(1.35, 0.5, 0.4), ray_stride=2),
+                     segmenter=SegmenterCfg(render=RenderCfg(image_size=32), bank=BankCfg(k_proto=1)),
+                     task=TaskCfg(max_grasps=3, candidates=CandidateCfg(num_samples=10)),
+                     rd_root=str(out / "no_rd"), bank_surfels=SurfelCfg(method="sample", num_points=300,
+                                                                        half_diagonal_m=None, radius_rule="knn"),
+                     progress=False, **kw)
+
+
+def test_specs_paper_layout():
+    specs = trial_specs(TrialsCfg())
+    assert len(specs) == 24
+    for c in ("jug", "cup", "fourleg", "hammer"):
+        mine = [s for s in specs if s.category == c]
+        assert len(mine) == 6 and len({s.target for s in mine}) == 6
+        assert all(s.distractor.split("_")[0] != c for s in mine)
+    assert {s.part for s in specs if s.category == "fourleg"} == {"head"}
+    with pytest.raises(ValueError):
+        TrialsCfg(parts={"jug": "spout", "cup": "handle", "fourleg": "head", "hammer": "handle"})
+
+
+def test_two_tiny_trials_and_resume(tmp_path):
+    cfg = tiny(tmp_path)
+    s = run_trials(cfg)
+    assert s["trials"] == 2 and s["ran"] == 2 and s["skipped"] == 0
+    assert s["levels"] == ["50", "100"] and "procedural" in s["bank_source"][0]
+    files = sorted((tmp_path / "trials").glob("trial_*.json"))
+    assert [f.name for f in files] == ["trial_00.json", "trial_01.json"]
+    # every (trial, level, filter) run is either a success or one named failure
+    for setting in ("filter", "no_filter"):
+        for lv in s["levels"]:
+            n_fail = sum(s["failures"][setting][lv][c] for c in CAUSES)
+            assert s["successes"][setting][lv] + n_fail == 2
+    assert set(s["times"]) == set(PHASES) and s["times"]["cluster_extraction"]["n"] == 4
+    assert (tmp_path / "summary.json").is_file()
+    # resume: nothing is rerun, the files are untouched, the summary is the same
+    stamps = [f.stat().st_mtime_ns for f in files]
+    s2 = run_trials(cfg)
+    assert s2["ran"] == 0 and s2["skipped"] == 2
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    assert s2["successes"] == s["successes"] and s2["failures"] == s["failures"]
+    # a trial removed is run again; other settings (another key) do not reuse the files
+    files[1].unlink()
+    assert run_trials(cfg)["ran"] == 1
+    assert summarize(tmp_path, key="other")["trials"] == 0
