@@ -4,13 +4,29 @@ import pytest
 
 from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
+from bishtorch.cli.rd_build import RDBuildCfg
+from bishtorch.cli.scene import DemoSceneCfg, SegmentSceneCfg
+from bishtorch.cli.trials import make_cfg as make_trials_cfg
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.config.schema import DemoCfg, EvalCfg
+from bishtorch.eval.trials import TrialsCfg
 from bishtorch.grasp.hand import HandCfg
 from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
 
-SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg}
+SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg, "rd_build": RDBuildCfg,
+           "scene": SegmentSceneCfg, "trials": TrialsCfg}
+
+
+def _demo(d: dict) -> DemoCfg:
+    build(DemoSceneCfg, d.pop("scene", None) or {}, "scene")      # the demo's scene part, as bishtorch demo does
+    return build(DemoCfg, d)
+
+
+# How each entry point turns its composed config into settings (as its CLI does).
+BUILDERS = {name: (lambda d, cls=cls: build(cls, d)) for name, cls in SCHEMAS.items()}
+BUILDERS.update({"demo": _demo, "scene": lambda d: build(SegmentSceneCfg, {**d, "recording": "scan.mcap"}),
+                 "trials": make_trials_cfg})
 # Groups not (yet) used by a primary config compose on their own into their settings dataclass.
 GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg, "hand": HandCfg}
 # Groups in the global package set keys elsewhere: what each option must have set.
@@ -43,7 +59,7 @@ def test_every_primary_has_a_schema():
 
 @pytest.mark.parametrize("name", primaries())
 def test_primary_composes(name):
-    cfg = build(SCHEMAS[name], compose(name))
+    cfg = BUILDERS[name](compose(name))
     assert isinstance(cfg, SCHEMAS[name])
 
 
@@ -56,7 +72,7 @@ def test_group_option_composes(group, option):
         assert isinstance(build(GROUP_SCHEMAS[group], node), GROUP_SCHEMAS[group])
         return
     for primary in users:
-        cfg = build(SCHEMAS[primary], compose(primary, [f"{group}={option}"]))
+        cfg = BUILDERS[primary](compose(primary, [f"{group}={option}"]))
         if group in GLOBAL_GROUPS:
             assert GLOBAL_GROUPS[group](cfg, option)
         else:
@@ -65,15 +81,16 @@ def test_group_option_composes(group, option):
 
 def test_typo_names_the_key():
     with pytest.raises(ConfigError, match=r"data\.surfels: unknown key\(s\) \['nmu_points'\]"):
-        build(DemoCfg, compose("demo", ["+data.surfels.nmu_points=3"]))
+        _demo(compose("demo", ["+data.surfels.nmu_points=3"]))
     with pytest.raises(ConfigError, match=r"data\.source: 'ply' is not one of"):
-        build(DemoCfg, compose("demo", ["data.source=ply"]))
+        _demo(compose("demo", ["data.source=ply"]))
 
 
 def test_paper_tables_sweep_the_paper_settings():
-    from bishtorch.pipeline.views import view_rotations
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
+
+    from bishtorch.pipeline.views import view_rotations
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         t2 = hydra_compose("evaluate", ["experiment=paper_table2"], return_hydra_config=True)

@@ -19,11 +19,19 @@ USAGE = """usage: bishtorch evaluate [key=value ...] [-m]
   bishtorch evaluate experiment=paper_table2           Table II (Pi1..Pi5, multirun, 2 jobs at a time)
   bishtorch evaluate experiment=paper_table3           Table III, BiSH-PA column (10 x 4-fold CV)
   bishtorch evaluate mode=clean bish.fusion=graphcut   variants; data=psb (all 19 categories)
+  bishtorch evaluate data=rd_sim                       the simulated RD-like dataset (build it: bishtorch rd-build)
+  bishtorch evaluate experiment=rd_table3              Table III, BiSH-PA on simulated RD-like, 10 x 4-fold CV
+  bishtorch evaluate experiment=rd_completeness        accuracy vs scan completeness, viewpoint filter on / off
 Hydra's own options (--cfg job, --help, -m, hydra/launcher=...) work as for any Hydra app."""
 
 
 def describe(cfg: EvalCfg, dataset) -> dict:
     """The run's identity as stored in ``run.json`` (besides config, meta and status)."""
+    protocol = {"folds": cfg.protocol.folds, "repetitions": cfg.protocol.repetitions,
+                "seeds": [cfg.protocol.seed + r for r in range(cfg.protocol.repetitions)]}
+    if cfg.protocol.completeness:              # only then: runs without the options keep their run.json as before
+        protocol |= {"test_fraction": cfg.protocol.test_fraction, "view_filter": cfg.protocol.view_filter,
+                     "bank_fraction": getattr(dataset, "fraction", None)}
     return {
         "experiment": cfg.experiment_name, "table": cfg.table, "name": cfg.name,
         "dataset": {"name": cfg.data.name, "source": cfg.data.source, "categories": dataset.categories,
@@ -33,8 +41,7 @@ def describe(cfg: EvalCfg, dataset) -> dict:
         "params": {"name": cfg.params.name, "image_size": cfg.render.image_size, "k_data": cfg.bank.k_data,
                    "k_test": cfg.bish.k_test, "num_views": _num_views(cfg), "views": cfg.views.kind},
         "notes": _notes(cfg, dataset),
-        "protocol": {"folds": cfg.protocol.folds, "repetitions": cfg.protocol.repetitions,
-                     "seeds": [cfg.protocol.seed + r for r in range(cfg.protocol.repetitions)]},
+        "protocol": protocol,
     }
 
 
@@ -86,6 +93,16 @@ def run(cfg: EvalCfg, config: dict, run_dir: Path) -> dict:
 def _notes(cfg: EvalCfg, dataset) -> list[str]:
     """What differs from the paper's setting, for the report."""
     notes = []
+    if cfg.data.source == "rd_sim":
+        notes.append(f"{len(dataset)} objects of the simulated RD-like dataset ({_rd_counts(dataset)}): procedural "
+                     "objects scanned in simulation, not the paper's real scans of RD")
+        if getattr(dataset, "missing", None):
+            notes.append(f"not observed at scan completeness {cfg.data.rd_fraction:g}, left out: "
+                         f"{', '.join(dataset.missing)}")
+    if cfg.protocol.completeness:
+        frac = cfg.protocol.test_fraction if cfg.protocol.test_fraction is not None else cfg.data.rd_fraction
+        notes.append(f"completeness protocol: bank from the clouds at scan completeness {cfg.data.rd_fraction:g}, "
+                     f"test clouds at {frac:g}, viewpoint-aware filter {'on' if cfg.protocol.view_filter else 'off'}")
     if cfg.data.source == "psb":
         notes.append(f"PSB {cfg.data.name}: {len(dataset)} models of {len(dataset.categories)} categories "
                      f"({', '.join(dataset.categories)}); the paper used 285 models of 15 unnamed categories")
@@ -116,7 +133,15 @@ def _num_views(cfg: EvalCfg) -> int:
     return int(view_rotations(cfg.views).shape[0])
 
 
+def _rd_counts(dataset) -> str:
+    cats = dataset.object_categories
+    return ", ".join(f"{cats.count(c)} {c}" for c in dict.fromkeys(cats))
+
+
 def _cloud_description(cfg: EvalCfg) -> str:
+    if cfg.data.source == "rd_sim":
+        return (f"simulated RD-like scans (not the paper's real scans): Astra-S-like depth with noise along the scan "
+                f"path, TSDF-fused, clustered; scan completeness {cfg.data.rd_fraction:g}")
     s = cfg.data.surfels
     if s.method == "vertices":
         return f"every mesh vertex a surfel (vertex normal, radius {100 * s.radius_m:g} cm)"

@@ -6,6 +6,12 @@ mode, fusion, categorize, orientation; runs of the same row are pooled over thei
 base64), ``figures/*.png`` and ``figures/examples/**.png`` (segmented example clouds; pictures of PSB models,
 research-only data: linked, not embedded, and meant to stay out of the repository).
 
+Runs on the simulated RD-like dataset (``dataset.source == "rd_sim"``) are matched to the paper's RD rows but
+labelled as simulated everywhere (:data:`SIMULATED`). Runs of the completeness protocol (``protocol.test_fraction`` /
+``protocol.view_filter`` in ``run.json``) form one row per scan level and filter setting and feed the section
+"Segmentation accuracy vs scan completeness"; the paper's Fig. 11 values are drawn beside ours only when the numbers
+file has a ``fig_11`` block.
+
 Every number comes from the run folders or from the paper's numbers file (``experiments/paper_results.json``).
 """
 
@@ -30,7 +36,7 @@ from bishtorch.paths import REPO_ROOT
 from bishtorch.provenance import read_json, write_bytes, write_json
 from bishtorch.viz import PALETTE
 
-__all__ = ["DEFAULT_OUT", "DEFAULT_PAPER", "find_runs", "group_runs", "write_report"]
+__all__ = ["DEFAULT_OUT", "DEFAULT_PAPER", "SIMULATED", "find_runs", "group_runs", "write_report"]
 
 DEFAULT_PAPER = REPO_ROOT / "experiments" / "paper_results.json"
 DEFAULT_OUT = REPO_ROOT / "experiments" / "report"
@@ -38,6 +44,25 @@ DEFAULT_TITLE = "BiSH-PA reproduction: our runs beside the paper"
 EXAMPLES_NOTE = "pictures of PSB models are generated locally by `bishtorch report`, not committed"
 _VARIANT = ("mode", "fusion", "categorize", "orientation")
 _NA = "–"
+# Our simulated stand-ins for the paper's datasets: source -> (paper dataset, how to label it).
+SIMULATED = {"rd_sim": ("RD", "simulated RD-like (not the paper's real scans)")}
+COMPLETENESS_TITLE = "Segmentation accuracy vs scan completeness"
+
+
+def _scan_variant(run: dict) -> dict:
+    """The completeness protocol's settings of a run (``{}`` for ordinary runs)."""
+    proto = run.get("protocol") or {}
+    if "test_fraction" not in proto and "view_filter" not in proto:
+        return {}
+    return {"test_fraction": proto.get("test_fraction"), "view_filter": bool(proto.get("view_filter"))}
+
+
+def _scan_label(scan: dict) -> str:
+    if not scan:
+        return ""
+    f = scan.get("test_fraction")
+    level = "scan " + (_NA if f is None else f"{100 * f:g} %")
+    return f"{level} · filter {'on' if scan.get('view_filter') else 'off'}"
 
 
 # ----------------------------------------------------------------------------------------------- run discovery
@@ -83,6 +108,7 @@ class Row:
     params: object
     variant: dict
     runs: list[dict] = field(default_factory=list)
+    scan: dict = field(default_factory=dict)
 
     @property
     def params_label(self) -> str:
@@ -96,12 +122,14 @@ class Row:
 
     @property
     def variant_label(self) -> str:
-        return " · ".join([self.dataset["name"], *(str(self.variant[k]) for k in _VARIANT if self.variant[k])])
+        scan = [_scan_label(self.scan)] if self.scan else []
+        return " · ".join([self.dataset["name"], *(str(self.variant[k]) for k in _VARIANT if self.variant[k]), *scan])
 
     @property
     def slug(self) -> str:
         s = "_".join([f"t{self.table}", self.dataset["name"], self.method, self.params_label,
-                      *(str(self.variant[k]) for k in _VARIANT if self.variant[k])])
+                      *(str(self.variant[k]) for k in _VARIANT if self.variant[k]),
+                      *(f"{k}{v}" for k, v in self.scan.items())])
         return re.sub(r"[^A-Za-z0-9]+", "-", s).strip("-").lower()
 
     @property
@@ -174,9 +202,11 @@ def group_runs(runs: list[dict]) -> list[Row]:
     for run in runs:
         params = _params_name(run)
         variant = {k: run.get(k) for k in _VARIANT}
+        scan = _scan_variant(run)
         key = (run["table"], run["dataset"]["name"], run["method"], json.dumps(params, sort_keys=True),
-               *(str(variant[k]) for k in _VARIANT))
-        rows.setdefault(key, Row(run["table"], run["dataset"], run["method"], params, variant)).runs.append(run)
+               *(str(variant[k]) for k in _VARIANT), json.dumps(scan, sort_keys=True))
+        rows.setdefault(key, Row(run["table"], run["dataset"], run["method"], params, variant,
+                                 scan=scan)).runs.append(run)
     return [rows[k] for k in sorted(rows)]
 
 
@@ -192,6 +222,8 @@ class Paper:
         """The paper's dataset matching ours (by ``dataset.source``, else by name prefix), or ``None``."""
         source = str(dataset.get("source") or "").lower()
         name = str(dataset.get("name") or "").lower()
+        if source in SIMULATED:
+            return SIMULATED[source][0] if SIMULATED[source][0] in self.datasets else None
         for key, d in self.datasets.items():
             if source and source == str(d.get("source_key", key)).lower():
                 return key
@@ -489,6 +521,12 @@ def _results_rows(rows: list[Row], paper: Paper) -> list[dict]:
             "status": row.status(),
             "paper": None if ref is None else {k: ref.get(k) for k in ("cat_acc", "seg_acc", "time_s") if k in ref},
         })
+        sim = SIMULATED.get(str(row.dataset.get("source") or "").lower())
+        if sim is not None:
+            out[-1]["simulated"] = sim[1]
+        if row.scan:
+            out[-1]["scan"] = row.scan
+            out[-1]["completeness"] = completeness_stats(row)
     return out
 
 
@@ -528,7 +566,9 @@ def _header(doc: Doc, rows: list[Row], runs: list[dict], paper: Paper) -> None:
             diffs.append(f"dataset {name}: no counterpart in the paper (paper columns left empty)")
             continue
         pd = paper.datasets[key]
+        sim = SIMULATED.get(str(d.get("source") or "").lower())
         ours = f"{d.get('num_objects', '?')} objects, {len(d.get('categories') or [])} categories"
+        ours = f"{sim[1]}, {ours}" if sim else ours
         ours += f", clouds: {d['clouds']}" if d.get("clouds") else ""
         theirs = f"{pd.get('num_objects', '?')} objects, {pd.get('num_categories', '?')} categories"
         theirs += f", clouds: {pd['clouds']}" if pd.get("clouds") else ""
@@ -630,7 +670,14 @@ def _table3(doc: Doc, rows: list[Row], paper: Paper) -> None:
     for dname in datasets:
         drows = [r for r in mine if r.dataset["name"] == dname]
         key = paper.dataset_key(drows[0].dataset)
-        doc.h(3, f"{dname}" + (f" (paper: {key})" if key else " (no counterpart in the paper)"))
+        sim = SIMULATED.get(str(drows[0].dataset.get("source") or "").lower())
+        if sim is not None:
+            doc.h(3, f"{dname}: {sim[1]}" + (f"; paper: {key} (real scans)" if key else ""))
+            doc.p(f"Our {dname} is a stand-in built by `bishtorch rd-build` (procedural objects of the paper's "
+                  f"{key or 'RD'} composition, simulated scans, TSDF fusion), not the paper's data: the paper's "
+                  "numbers are shown for orientation, they were measured on its real scans.")
+        else:
+            doc.h(3, f"{dname}" + (f" (paper: {key})" if key else " (no counterpart in the paper)"))
         cols: list[tuple[str, str, Row | None]] = []
         for m in methods:
             mrows = [r for r in drows if r.method == m]
@@ -658,18 +705,145 @@ def _table3(doc: Doc, rows: list[Row], paper: Paper) -> None:
         doc.table(["", *(c[0] for c in cols)], [[k, *v] for k, v in lines.items()])
 
 
+def completeness_stats(row: Row) -> dict:
+    """A completeness row's pooled extras: objects not observed (summed), mean views kept and used (weighted by
+    clouds), filter fallbacks (summed)."""
+    cs = [(s["completeness"], s["n_clouds"]) for s in row.summaries if isinstance(s.get("completeness"), dict)]
+    out = {"not_observed": sum(c.get("not_observed") or 0 for c, _ in cs),
+           "filter_fallbacks": sum(c.get("filter_fallbacks") or 0 for c, _ in cs)}
+    for k in ("views_kept_mean", "views_used_mean"):
+        vw = [(c[k], n) for c, n in cs if _num(c.get(k)) and n]
+        out[k] = float(np.average([v for v, _ in vw], weights=[n for _, n in vw])) if vw else None
+    return out
+
+
+def _num_views(row: Row):
+    return (row.runs[0].get("params") or {}).get("num_views")
+
+
+def _completeness_groups(rows: list[Row]) -> dict[str, list[Row]]:
+    """Completeness rows grouped by everything but the scan level and filter (one plot / table each)."""
+    groups: dict[str, list[Row]] = {}
+    for r in rows:
+        if r.scan:
+            label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
+                                *(str(r.variant[k]) for k in _VARIANT if r.variant[k])])
+            groups.setdefault(label, []).append(r)
+    for g in groups.values():
+        g.sort(key=lambda r: (bool(r.scan.get("view_filter")), r.scan.get("test_fraction") or 0.0))
+    return groups
+
+
+def _paper_fig11(paper: Paper) -> dict | None:
+    """The paper's Fig. 11 values from the numbers file (``fig_11``: ``measure``, ``rows`` of ``completeness``,
+    ``view_filter``, ``value``), or ``None`` when it has none."""
+    f = paper.data.get("fig_11")
+    if not isinstance(f, dict) or not f.get("rows"):
+        return None
+    return f
+
+
+def fig_completeness(rows: list[Row], title: str, paper_fig: dict | None = None) -> bytes:
+    """Seg. and cat. accuracy against scan completeness, filter on / off (error bars: std over repetitions); the
+    paper's Fig. 11 values in a third panel when given."""
+    n = 3 if paper_fig else 2
+    fig = Figure(figsize=(4.2 * n, 3.4))
+    panels = [("seg_acc", "segmentation accuracy (%)"), ("cat_acc", "categorization accuracy (%)")]
+    for j, (m, ylabel) in enumerate(panels):
+        ax = fig.add_subplot(1, n, j + 1)
+        for k, flt in enumerate((False, True)):
+            mine = [r for r in rows if bool(r.scan.get("view_filter")) == flt and r.scan.get("test_fraction")]
+            pts = [(100 * r.scan["test_fraction"], r.stats[m], r.stats[m + "_std"] or 0.0) for r in mine
+                   if r.stats[m] is not None]
+            if pts:
+                x, y, e = map(np.asarray, zip(*pts, strict=True))
+                ax.errorbar(x + 1.5 * (k - 0.5), y, yerr=e, marker="o", capsize=3, color=_colour(k),  # side by side
+                            label=f"viewpoint filter {'on' if flt else 'off'}")
+        ax.set_xlabel("scan completeness (%)")
+        ax.set_ylabel(ylabel)
+        ax.set_xticks([25, 50, 75, 100])
+        ax.set_xlim(15, 110)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if paper_fig:
+        ax = fig.add_subplot(1, n, 3)
+        for k, flt in enumerate((False, True)):
+            pts = sorted((100 * float(r["completeness"]), float(r["value"])) for r in paper_fig["rows"]
+                         if bool(r.get("view_filter")) == flt and _num(r.get("value")))
+            if pts:
+                x, y = zip(*pts, strict=True)
+                ax.plot(x, y, marker="s", ls="--", color=_colour(k), label=f"filter {'on' if flt else 'off'}")
+        ax.set_xlabel("scan completeness (%)")
+        ax.set_ylabel(str(paper_fig.get("measure", "value")))
+        ax.set_xticks([25, 50, 75, 100])
+        ax.set_title(f"paper, {paper_fig.get('source', 'Fig. 11')}", fontsize=8)
+        ax.legend(fontsize=7)
+    fig.subplots_adjust(wspace=0.35)
+    fig.suptitle(title, fontsize=9)
+    return _png(fig)
+
+
+def _completeness(doc: Doc, rows: list[Row], paper: Paper, figure) -> None:
+    groups = _completeness_groups(rows)
+    if not groups:
+        return
+    doc.h(2, COMPLETENESS_TITLE)
+    doc.p("Completeness protocol (`bishtorch evaluate experiment=rd_completeness`): the bank is built from the "
+          "training objects' full clouds; each test object is its cloud fused from the first 25 / 50 / 75 / 100 % "
+          "of the scan path, categorized and segmented on all virtual views (filter off) or on the views the "
+          "viewpoint-aware filter accepts for that level's scan poses and that scene's fused map (filter on). "
+          "Accuracies in %, mean ± std over repetitions, over the objects observed at that level.")
+    pf = _paper_fig11(paper)
+    if pf is None:
+        doc.p("The paper's Fig. 11 (successful grasps in simulation against scan completeness, filter on / off) "
+              "measures grasp success, not segmentation accuracy, and `experiments/paper_results.json` holds no "
+              "numbers for it, so no paper values are shown beside ours.")
+    for label, grp in groups.items():
+        sims = {SIMULATED[s][1] for s in (str(r.dataset.get("source") or "").lower() for r in grp) if s in SIMULATED}
+        if sims:
+            doc.p(f"{label}: dataset {', '.join(sorted(sims))}.")
+        nv = _num_views(grp[0])
+        body = []
+        for r in grp:
+            st, cs = r.stats, completeness_stats(r)
+            f = r.scan.get("test_fraction")
+            kept = f"{cs['views_kept_mean']:.1f}" if _num(cs["views_kept_mean"]) else _NA
+            body.append([_NA if f is None else f"{100 * f:g} %", "on" if r.scan.get("view_filter") else "off",
+                         fmt_acc(st["cat_acc"], st["cat_acc_std"]), fmt_acc(st["seg_acc"], st["seg_acc_std"]),
+                         kept + (f" / {nv}" if nv else ""), str(cs["not_observed"]), str(cs["filter_fallbacks"]),
+                         fmt_time(st["time_per_cloud_s"]),
+                         f"{st['repetitions']} x {'/'.join(map(str, st['folds']))}", str(st["n_clouds"]),
+                         r.status()])
+        doc.table(["scan completeness", "viewpoint filter", "Cat. (%)", "Segm. (%)", "views kept (mean)",
+                   "not observed", "filter fallbacks", "time per cloud (s)", "repetitions x folds", "clouds",
+                   "status"], body)
+        slug = re.sub(r"[^A-Za-z0-9]+", "-", label).strip("-").lower()
+        doc.images([figure(f"figures/completeness_{slug}.png", fig_completeness(grp, label, pf),
+                           f"{COMPLETENESS_TITLE}, {label}" + (f"; right: the paper's {pf.get('source', 'Fig. 11')}"
+                                                                if pf else ""))])
+    if pf is not None:
+        doc.p(f"Paper, {pf.get('source', 'Fig. 11')}: {pf.get('title', '')} ({pf.get('measure', '')}); not the same "
+              "measure as our accuracies.")
+        doc.table(["scan completeness", "viewpoint filter", str(pf.get("measure", "value"))],
+                  [[f"{100 * float(r['completeness']):g} %", "on" if r.get("view_filter") else "off",
+                    str(r.get("value"))] for r in pf["rows"]])
+
+
 def _all_rows(doc: Doc, results: list[dict]) -> None:
     doc.h(2, "All rows")
-    doc.table(["table", "dataset", "method", "params", "mode", "fusion", "categorize", "orientation", "Cat. (%)",
-               "Segm. (%)", "time (s)", "clouds", "status", "device"],
+    doc.table(["table", "dataset", "method", "params", "mode", "fusion", "categorize", "orientation", "scan",
+               "Cat. (%)", "Segm. (%)", "time (s)", "clouds", "status", "device"],
               [[r["table"], r["dataset"], r["method"], r["params"] if isinstance(r["params"], str) else
-                json.dumps(r["params"]), *(str(r.get(k) or _NA) for k in _VARIANT), fmt_acc(r["cat_acc"]),
+                json.dumps(r["params"]), *(str(r.get(k) or _NA) for k in _VARIANT),
+                _scan_label(r.get("scan") or {}) or _NA, fmt_acc(r["cat_acc"]),
                 fmt_acc(r["seg_acc"]), fmt_time(r["time_per_cloud_s"]), str(r["n_clouds"]), r["status"],
                 r["device"]] for r in results])
 
 
 def _is_main(row: Row) -> bool:
     """Rows that get a confusion matrix and example pictures: Table III rows and Pi1 (or unnamed) parameter sets."""
+    if row.scan:
+        return False                       # the completeness rows have their own section
     return row.table != "II" or not isinstance(row.params, str) or row.params.lower() == "pi1"
 
 
@@ -707,21 +881,22 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         old.unlink()  # figures of a previous report
     results = _results_rows(rows, paper)
 
+    def figure(rel: str, png: bytes, caption: str, embed: bool = True) -> Image:
+        emit(_write_bytes(out_dir / rel, png))
+        return Image(rel, png, caption, embed)
+
     doc = Doc()
     doc.h(1, title)
     _header(doc, rows, runs, paper)
     _table2(doc, rows, paper)
     _table3(doc, rows, paper)
+    _completeness(doc, rows, paper, figure)
     _all_rows(doc, results)
-
-    def figure(rel: str, png: bytes, caption: str, embed: bool = True) -> Image:
-        emit(_write_bytes(out_dir / rel, png))
-        return Image(rel, png, caption, embed)
 
     doc.h(2, "Per-category accuracy")
     doc.images([figure(f"figures/per_category_{r.slug}.png", fig_per_category(r),
                        f"{r.label}: categorization and "
-                       f"segmentation accuracy per category") for r in rows if r.per_category()])
+                       f"segmentation accuracy per category") for r in rows if r.per_category() and not r.scan])
     doc.h(2, "Confusion matrices")
     doc.p("Rows: true category, columns: predicted; counts summed over repetitions.")
     doc.images([figure(f"figures/confusion_{r.slug}.png", fig_confusion(r),

@@ -6,6 +6,11 @@ final label equals the ground truth, pooled over points. Both are computed per r
 its folds, then averaged over repetitions (Table III: 10 repetitions averaged). Per-category numbers and the
 confusion matrix are pooled over repetitions; times are medians over all clouds.
 
+Runs of the completeness protocol (fold files with ``test_fraction``, :mod:`bishtorch.eval.protocol`) also get
+``completeness``: the test level, whether the viewpoint filter was on, objects not observed at that level (summed
+over repetitions; the accuracies are over the observed ones), the mean number of views kept and the filter's
+fallbacks.
+
 A partial run (fold files missing, or a fold file with an ``error``) is summarized over the clouds that exist,
 with ``complete: false`` and the missing / failed folds listed. ``summary.json`` records the size and mtime of
 the files it was computed from, so :func:`load_run` recomputes it when they change.
@@ -205,6 +210,18 @@ def summarize(run_dir: str | Path) -> dict:
         "stages": {s: float(np.median(v)) for s, v in stage_values.items()},
         "stage_means": {s: float(np.mean(v)) for s, v in stage_values.items()},
     }
+    extra = {}
+    if any("test_fraction" in f for f in folds.values()):
+        kept = [c["views_kept"] for c in clouds if isinstance(c.get("views_kept"), int)]
+        used = [c["views_used"] for c in clouds if isinstance(c.get("views_used"), int)]
+        first = next(f for f in folds.values() if "test_fraction" in f)
+        extra["completeness"] = {
+            "test_fraction": first["test_fraction"], "view_filter": bool(first.get("view_filter")),
+            "not_observed": sum(len(f.get("not_observed") or []) for f in folds.values()),
+            "views_kept_mean": float(np.mean(kept)) if kept else float("nan"),
+            "views_used_mean": float(np.mean(used)) if used else float("nan"),
+            "filter_fallbacks": sum(1 for c in clouds if c.get("filter_fallback") is True),
+        }
     return _clean({
         "format": SUMMARY_FORMAT,
         "cat_acc": cat_acc, "seg_acc": seg_acc, "cat_acc_std": cat_std, "seg_acc_std": seg_std,
@@ -222,6 +239,7 @@ def summarize(run_dir: str | Path) -> dict:
         "failed_folds": failed,
         "status": run.get("status"),
         "fingerprint": _fingerprint(run_dir),
+        **extra,
     })
 
 

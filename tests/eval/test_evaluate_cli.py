@@ -50,3 +50,34 @@ def test_evaluate_resume_and_report(tmp_path, capsys):
     md = (rep / "report.md").read_text()
     assert "Table II" in md and (rep / "report.html").is_file()
     assert any(p.suffix == ".png" for p in (rep / "figures").rglob("*"))
+
+
+def test_evaluate_on_rd_sim_with_the_completeness_options(tmp_path, capsys):
+    from tests.eval import tiny_rd
+
+    rd = tiny_rd(tmp_path / "rd_sim")
+    out = tmp_path / "runs"
+    small = ["data=rd_sim", f"data.rd_root={rd}", "views=fibonacci24", "views.num_views=8", "render.image_size=48",
+             "bank.k_proto=1", "protocol.folds=2", "protocol.examples_per_category=0", "progress=false",
+             f"out_root={out}"]
+    assert evaluate.main([*small, "name=plain"]) == 0
+    plain = json.loads((out / "evaluate" / "plain" / "run.json").read_text())
+    assert plain["status"] == "complete" and plain["dataset"]["source"] == "rd_sim"
+    assert plain["dataset"]["num_objects"] == 4 and plain["protocol"] == {"folds": 2, "repetitions": 1, "seeds": [0]}
+    assert "simulated RD-like scans (not the paper's real scans)" in plain["dataset"]["clouds"]
+    assert any("simulated RD-like dataset (2 cup, 2 hammer)" in n for n in plain["notes"])
+    assert "completeness" not in json.loads((out / "evaluate" / "plain" / "summary.json").read_text())
+
+    assert evaluate.main([*small, "name=half", "+protocol.test_fraction=0.5", "+protocol.view_filter=true"]) == 0
+    run = json.loads((out / "evaluate" / "half" / "run.json").read_text())
+    assert run["protocol"]["test_fraction"] == 0.5 and run["protocol"]["view_filter"] is True
+    assert run["protocol"]["bank_fraction"] == 1.0
+    assert any("test clouds at 0.5, viewpoint-aware filter on" in n for n in run["notes"])
+    summary = json.loads((out / "evaluate" / "half" / "summary.json").read_text())
+    comp = summary["completeness"]
+    assert comp["test_fraction"] == 0.5 and comp["view_filter"] is True and comp["not_observed"] == 0
+    assert 1 <= comp["views_used_mean"] <= comp["views_kept_mean"] < 8 and summary["n_clouds"] == 4
+    assert "filter" in summary["time_per_cloud_s"]["stages"]
+    capsys.readouterr()
+    assert evaluate.main([*small, "name=bad", "+protocol.test_fraction=1.5"]) == 2
+    assert "test_fraction" in capsys.readouterr().err

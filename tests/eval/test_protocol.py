@@ -1,8 +1,12 @@
 """Cross-validation protocol: the shared view store gives the same banks and predictions as building each fold
-from scratch, folds resume, and a crashing fold is recorded without losing the others."""
+from scratch, folds resume, and a crashing fold is recorded without losing the others. The completeness protocol
+(test clouds at a scan level, viewpoint filter) on a tiny simulated RD-like dataset gives what BishSegmenter.predict
+gives on the partial cloud with the filter's mask, against the bank of the full clouds."""
 
 import json
+import shutil
 
+import numpy as np
 import pytest
 import torch
 
@@ -17,12 +21,18 @@ from bishtorch.eval.protocol import (
     fold_path,
     run_cross_validation,
 )
-from bishtorch.pipeline.bank import ImageBank
+from bishtorch.pipeline.bank import BankCfg, ImageBank
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.pipeline.views import ViewsCfg
+from bishtorch.provenance import read_json, write_json
+from bishtorch.scene.rd_dataset import RDSimDataset
+from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
+from tests.eval import tiny_rd
 
 CFG = SegmenterCfg(views=ViewsCfg(kind="fibonacci", num_views=8), render=RenderCfg(image_size=64))
+RD_CFG = SegmenterCfg(views=ViewsCfg(kind="fibonacci", num_views=8), render=RenderCfg(image_size=48),
+                      bank=BankCfg(k_proto=1))
 
 
 @pytest.fixture(scope="module")
@@ -106,3 +116,72 @@ def test_resume_skips_finished_folds_and_records_a_crash(dataset, tmp_path, monk
     assert crashed and all("simulated crash" in errors[n] for n in crashed)
     assert any(e is None for e in errors.values())              # the other folds still ran
     assert fold_path(tmp_path, 0, 0).is_file()
+
+
+@pytest.fixture(scope="module")
+def rd(tmp_path_factory):
+    return tiny_rd(tmp_path_factory.mktemp("rd_sim"))
+
+
+def test_completeness_protocol_matches_predict_on_the_partial_cloud(rd, tmp_path):
+    full, half = RDSimDataset(rd, 1.0), RDSimDataset(rd, 0.5)
+    proto = ProtocolCfg(folds=2, test_fraction=0.5, view_filter=True, examples_per_category=1)
+    paths = run_cross_validation(full, RD_CFG, proto, tmp_path, progress=False)
+    store = build_view_store(full.clouds(), RD_CFG)                      # the bank: the full clouds
+    kept = []
+    for path, fold in zip(paths, full.folds(2, seed=0), strict=True):
+        rec = read_json(path)
+        assert rec["error"] is None and rec["test_fraction"] == 0.5 and rec["view_filter"] is True
+        assert rec["not_observed"] == [] and [c["name"] for c in rec["clouds"]] == [full.names[i] for i in fold.test]
+        seg = BishSegmenter(fold_bank(store, fold.train, RD_CFG), RD_CFG)
+        for obj, c in zip(fold.test.tolist(), rec["clouds"], strict=True):
+            j = half.names.index(full.names[obj])
+            cloud = half.cloud(j)
+            flt = viewpoint_filter(cloud, half.scan_poses(), half.scene_map(j), ViewFilterCfg(), RD_CFG.views,
+                                   RD_CFG.render)
+            want = seg.predict(cloud, views=flt.mask)[0]
+            assert c["predicted"] == want.category
+            assert c["num_points"] == len(cloud) < len(full.cloud(obj))     # the partial cloud was tested
+            if want.category == cloud.category:
+                assert c["num_correct"] == int((want.labels == cloud.labels).sum())
+            assert c["fraction"] == 0.5 and c["view_filter"] is True
+            assert c["views_kept"] == int(flt.mask.sum()) and c["filter_fallback"] == flt.fallback
+            assert 1 <= c["views_used"] <= c["views_kept"] <= 8
+            t = c["time_s"]
+            assert t["filter"] > 0 and t["total"] == pytest.approx(sum(v for k, v in t.items() if k != "total"))
+            kept.append(c["views_kept"])
+    assert min(kept) < 8                                                  # the filter did drop views
+    ex = np.load(tmp_path / "examples" / "cup_0000.npz")
+    assert len(ex["points"]) == len(half.cloud(0)) == len(ex["pred"])     # the example is the tested cloud
+
+
+def test_completeness_options_at_full_level_keep_the_default_results(rd, tmp_path):
+    full = RDSimDataset(rd, 1.0)
+    base = run_cross_validation(full, RD_CFG, ProtocolCfg(folds=2), tmp_path / "a", progress=False)
+    same = run_cross_validation(full, RD_CFG, ProtocolCfg(folds=2, test_fraction=1.0), tmp_path / "b",
+                                progress=False)
+    for pa, pb in zip(base, same, strict=True):
+        a, b = read_json(pa), read_json(pb)
+        assert "test_fraction" not in a and "not_observed" not in a and b["test_fraction"] == 1.0
+        for ca, cb in zip(a["clouds"], b["clouds"], strict=True):
+            assert "views_kept" not in ca and set(ca["time_s"]) == {"render", "cut", "categorize", "segment", "total"}
+            assert {k: ca[k] for k in ("name", "predicted", "num_points", "num_correct")} == \
+                {k: cb[k] for k in ("name", "predicted", "num_points", "num_correct")}
+            assert cb["views_kept"] == 8 and cb["filter_fallback"] is False and cb["view_filter"] is False
+
+
+def test_completeness_not_observed_and_errors(rd, dataset, tmp_path):
+    shutil.copytree(rd, tmp_path / "rd")
+    man = read_json(tmp_path / "rd" / "manifest.json")
+    cup1 = next(o for o in man["objects"] if o["name"] == "cup_0001")
+    cup1["levels"]["p050"] = {"frames": 3, "missing": True, "reason": "test"}
+    write_json(tmp_path / "rd" / "manifest.json", man)
+    paths = run_cross_validation(RDSimDataset(tmp_path / "rd", 1.0), RD_CFG,
+                                 ProtocolCfg(folds=2, test_fraction=0.5), tmp_path / "run", progress=False)
+    recs = [read_json(p) for p in paths]
+    assert sorted(n for r in recs for n in r["not_observed"]) == ["cup_0001"]
+    assert sorted(c["name"] for r in recs for c in r["clouds"]) == ["cup_0000", "hammer_0000", "hammer_0001"]
+    with pytest.raises(ValueError, match="test_fraction"):
+        ProtocolCfg(test_fraction=0.0)
+    with pytest.raises(ValueError, match="scan levels"):
+        run_cross_validation(dataset, CFG, ProtocolCfg(folds=2, view_filter=True), tmp_path / "x", progress=False)

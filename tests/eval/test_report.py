@@ -5,9 +5,9 @@ import json
 import pytest
 
 from bishtorch.cli.main import main
-from bishtorch.eval.report import EXAMPLES_NOTE, fmt_time
+from bishtorch.eval.report import DEFAULT_PAPER, EXAMPLES_NOTE, fmt_time
 from bishtorch.provenance import read_json, write_json
-from tests.eval import CLOUDS, make_run
+from tests.eval import CLOUDS, make_completeness_run, make_run
 
 PI2 = {"name": "Pi2", "image_size": 512, "k_data": 5, "k_test": 10, "num_views": 40}
 
@@ -116,3 +116,56 @@ def test_report_of_a_run_without_folds(tmp_path, capsys):
     assert row["cat_acc"] is None and row["n_clouds"] == 0 and not row["complete"]
     md = (out / "report.md").read_text()
     assert "| Pi1 | 256 | 5/10 | 40 |" in md and "| – | 71.42 | – | – | 90.38 | – | – | 10 | partial: 0/4 folds |" in md
+
+
+def _completeness_runs(root):
+    for f in (0.25, 0.5, 0.75, 1.0):
+        for flt in (False, True):
+            make_completeness_run(root / "rd_completeness", f, flt)
+    make_run(root / "rd_table3", "bish_rd", table="III", source="rd_sim")
+
+
+def test_report_rd_sim_table3_and_completeness(tmp_path, capsys):
+    _completeness_runs(tmp_path / "runs")
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "runs"), "--out", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    # Table III: the rd_sim block beside the paper's RD rows, labelled as simulated
+    assert "### rd_sim2: simulated RD-like (not the paper's real scans); paper: RD (real scans)" in md
+    assert "| Cat. (%) ours | 75.00 | not run | not run |" in md
+    assert "| Cat. (%) paper | 100.00 | 61.00 | 40.00 |" in md and "| Segm. (%) paper | 93.12 | 48.69 | 39.95 |" in md
+    assert "dataset rd_sim2 vs the paper's RD: ours simulated RD-like (not the paper's real scans), 4 objects" in md
+    # the completeness section: one line per level and filter setting, numbers from the fold files
+    assert "## Segmentation accuracy vs scan completeness" in md
+    assert "| 25 % | off | 100.00 | 60.00 | 40.0 / 40 | 1 | 0 |" in md
+    assert "| 25 % | on | 100.00 | 64.00 | 16.0 / 40 | 1 | 2 |" in md  # B_2: 40 views, in both repetitions
+    assert "| 100 % | on | 100.00 | 94.00 | 8.0 / 40 | 0 | 0 |" in md
+    assert md.index("| 25 % | off |") < md.index("| 100 % | off |") < md.index("| 25 % | on |")
+    assert "holds no numbers for it, so no paper values are shown" in md
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    assert figs.count("completeness_bish-pa-pi1-rd-sim2-fidelity-knn-released-as-distributed.png") == 1
+    assert len([f for f in figs if f.startswith("per_category_")]) == 1        # the Table III row only
+    assert len([f for f in figs if f.startswith("confusion_")]) == 1
+    rows = read_json(out / "results.json")
+    comp = [r for r in rows if r["table"] == "completeness"]
+    assert len(comp) == 8 and all(r["simulated"] == "simulated RD-like (not the paper's real scans)" for r in rows)
+    r25 = next(r for r in comp if r["scan"] == {"test_fraction": 0.25, "view_filter": True})
+    assert r25["seg_acc"] == pytest.approx(64.0) and r25["completeness"]["not_observed"] == 1
+    assert r25["completeness"]["filter_fallbacks"] == 2 and r25["paper"] is None
+    (t3,) = [r for r in rows if r["table"] == "III"]
+    assert t3["paper"] == {"cat_acc": 100.0, "seg_acc": 93.12} and "scan" not in t3
+
+
+def test_report_completeness_beside_paper_fig11_when_given(tmp_path, capsys):
+    _completeness_runs(tmp_path / "runs")
+    paper = read_json(DEFAULT_PAPER)
+    paper["fig_11"] = {"title": "test figure", "source": "Fig. 11 (test)", "measure": "successes",
+                       "rows": [{"completeness": f, "view_filter": flt, "value": 10 * f + flt}
+                                for f in (0.25, 1.0) for flt in (False, True)]}
+    write_json(tmp_path / "paper.json", paper)
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "runs"), "--out", str(out), "--paper", str(tmp_path / "paper.json")]) == 0
+    md = (out / "report.md").read_text()
+    assert "so no paper values are shown" not in md
+    assert "Paper, Fig. 11 (test): test figure (successes)" in md and "| 25 % | on | 3.5 |" in md
+    assert "; right: the paper's Fig. 11 (test)" in md

@@ -1,5 +1,6 @@
 """Simulated RD-like dataset on 4 tiny scans: build, files, manifest, labels against the ground-truth mesh, PLY round
-trip, partial levels, and the cross-validation protocol running on the reloaded dataset."""
+trip, partial levels, the stored scan poses and fused scene maps, the cross-validation protocol running on the
+reloaded dataset, and the ``bishtorch rd-build`` command."""
 
 import shutil
 
@@ -24,6 +25,7 @@ from bishtorch.scene.rd_dataset import (
     RD_SIM_NAME,
     RDSimCfg,
     RDSimDataset,
+    SceneMap,
     _place,
     _scene_groups,
     build_rd_dataset,
@@ -32,6 +34,7 @@ from bishtorch.scene.rd_dataset import (
     load_rd_clouds,
     rd_objects,
     read_labelled_ply,
+    read_scene_map,
     write_labelled_ply,
 )
 from bishtorch.scene.scan_path import ScanPathCfg, make_scan_path
@@ -181,3 +184,54 @@ def test_protocol_runs_on_it(built, tmp_path):
     assert all(r["error"] is None for r in recs)
     assert sorted(c["name"] for r in recs for c in r["clouds"]) == ["cup_0000", "cup_0001", "hammer_0000",
                                                                      "hammer_0001"]
+
+
+def test_scan_poses_and_scene_maps(built):
+    """Per level: the scan poses are the path's first frames, the stored map is the fused scene (it holds the
+    object's cloud points) and objects of one scene share it."""
+    root, man, path = built
+    for f, key in ((0.5, "p050"), (1.0, "p100")):
+        ds = RDSimDataset(root, f)
+        n = man["scan"]["levels"][key]
+        torch.testing.assert_close(ds.scan_poses(), path.camera_poses.double()[:n], rtol=0, atol=1e-12)
+        files = {}
+        for i, o in enumerate(ds.records):
+            e = o["levels"][key]
+            m = ds.scene_map(i)
+            assert isinstance(m, SceneMap) and e["map"] == f"maps/{key}/scene_{o['scene']:03d}.npz"
+            assert m.points.shape == (e["map_points"], 3) and m.radii.shape == (e["map_points"],)
+            assert m.points.dtype == torch.float32 and bool((m.radii > 0).all())
+            c = ds.cloud(i)
+            assert bool((c.points[:, None] == m.points[None]).all(-1).any(1).all())   # the cloud is cut from it
+            files.setdefault(e["map"], []).append(o["name"])
+            assert ds.scene_map(i) is m                                         # cached
+        assert sorted(len(v) for v in files.values()) == [2, 2]               # two objects per scene
+        assert ds.at_level(f) is ds and ds.at_level(0.5).fraction == 0.5
+    full = read_scene_map(root / "maps" / "p100" / "scene_000.npz")
+    half = read_scene_map(root / "maps" / "p050" / "scene_000.npz")
+    assert len(half.points) < len(full.points)                             # half the path, less of the scene
+    with pytest.raises(FileNotFoundError):
+        read_scene_map(root / "maps" / "nothing.npz")
+    np.savez(root / "bad.npz", points=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="radii"):
+        read_scene_map(root / "bad.npz")
+
+
+def test_rd_build_command(tmp_path, capsys):
+    from bishtorch.cli.main import main
+
+    out = tmp_path / "rd"
+    args = ["rd-build", f"out={out}", "counts={cup: 1}", "fractions=[1.0]", "scan.poses_per_arc=2", "scan.ik_starts=2",
+            "scan.ik_iters=60", "camera.width=80", "camera.height=60", "camera.fx=71.3", "camera.fy=71.3",
+            "camera.cx=40", "camera.cy=30", "progress=false"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "simulated RD-like dataset: 1 objects, 4 scan poses" in printed and "p100 (4 frames): 1/1 objects" in printed
+    man = read_json(out / "manifest.json")
+    assert man["name"] == RD_SIM_NAME and man["cfg"]["counts"] == [["cup", 1]] and man["cfg"]["pipeline"]["camera"][
+        "width"] == 80
+    assert (out / man["objects"][0]["levels"]["p100"]["map"]).is_file()
+    assert main(["rd-build", f"out={out}", "keep=all"]) == 2
+    assert "keep" in capsys.readouterr().err
+    assert main(["rd-build", f"out={out}", "counts={cup: 0}"]) == 2
+    assert "positive" in capsys.readouterr().err
