@@ -847,10 +847,40 @@ def _is_main(row: Row) -> bool:
     return row.table != "II" or not isinstance(row.params, str) or row.params.lower() == "pi1"
 
 
+def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
+    """Fig. 11, Fig. 12 and Table IV from a trials summary (:mod:`bishtorch.eval.report_trials`)."""
+    import tempfile
+
+    from bishtorch.eval import report_trials as rt
+
+    s = rt.load_summary(Path(path))
+    doc.h(2, "Grasping trials (Fig. 11, Fig. 12, Table IV)")
+    parts = ", ".join(f"{c}: {p}" for c, p in s.get("parts", {}).items())
+    doc.p(f"Simulated tabletop scenes (not the paper's robot): {s['trials']} tasks, each at "
+          f"{', '.join(s['levels'])} % of the scan path with the viewpoint-aware filter on and off; parts {parts}; "
+          f"bank: {'; '.join(s.get('bank_source', []))}. A task succeeds when the closing region of the chosen "
+          f"grasp holds ground-truth points of the part on an object of the category (the paper's criterion); "
+          f"a failure counts under its first cause. From `{_rel(str(path))}`.")
+    rows = [[setting, *(str(s["successes"][key][lv]) for lv in s["levels"])]
+            for key, setting in rt.SETTINGS if key in s["successes"]]
+    doc.table([f"successes (of {s['trials']})", *(f"{lv} %" for lv in s["levels"])], rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        f11 = rt.plot_fig11(s, Path(tmp) / "fig11.png", paper.data).read_bytes()
+        f12 = rt.plot_fig12(s, Path(tmp) / "fig12.png", paper.data).read_bytes()
+    doc.images([figure("figures/trials_fig11.png", f11, "Successful grasps vs scan completeness (Fig. 11)"),
+                figure("figures/trials_fig12.png", f12, "Failures by first cause (Fig. 12)")])
+    header, t4, note = rt.table_iv_rows(s, paper.data)
+    doc.p("Table IV: time per phase. " + note)
+    doc.table(header, t4)
+
+
 def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_OUT,
                  paper_path: str | Path = DEFAULT_PAPER, title: str = DEFAULT_TITLE,
-                 examples_per_category: int = 2, log: Callable[[str], None] | None = print) -> list[Path]:
+                 examples_per_category: int = 2, log: Callable[[str], None] | None = print,
+                 trials: str | Path | None = None) -> list[Path]:
     """Write the report of ``run_dirs`` (run folders, or folders / globs holding them) into ``out_dir``.
+
+    ``trials``: a grasping-trials ``summary.json`` (:mod:`bishtorch.eval.trials`) for Fig. 11, Fig. 12 and Table IV.
 
     PNG files left in ``out_dir/figures`` by a previous report are removed first. Summaries are read from each
     run's ``summary.json`` or (re)computed and written there (:func:`bishtorch.eval.summary.load_run`).
@@ -917,6 +947,9 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     for r in t4_rows:
         doc.p(f"Paper, {t4.get('source', 'Table IV')}: {r['phase']} {fmt_time(r['mean_s'])} ± "
               f"{fmt_time(r['std_s'])} s ({t4.get('title', '')}).")
+
+    if trials is not None:
+        _trials(doc, trials, paper, figure)
 
     if examples_per_category > 0:
         ex_images = []

@@ -12,7 +12,8 @@ from pathlib import Path
 from bishtorch.paths import REPO_ROOT
 from bishtorch.provenance import read_json
 
-__all__ = ["load_summary", "paper_results", "plot_fig11", "plot_fig12", "table_iv_markdown", "TABLE_IV_PHASES"]
+__all__ = ["load_summary", "paper_results", "plot_fig11", "plot_fig12", "table_iv_markdown", "table_iv_rows",
+           "TABLE_IV_PHASES"]
 
 PAPER_RESULTS = REPO_ROOT / "experiments" / "paper_results.json"
 # (our phase key, the paper's Table IV row name)
@@ -110,23 +111,30 @@ def plot_fig12(summary, out: str | Path, paper: dict | None = None) -> Path:
     return out
 
 
-def table_iv_markdown(summary, paper: dict | None = None) -> str:
-    """Markdown of Table IV: our time per phase (mean +- std over the filter-on task runs) beside the paper's
-    (``paper_results.json`` ``table_iv``; rows it lacks show ``-``)."""
+def table_iv_rows(summary, paper: dict | None = None) -> tuple[list[str], list[list[str]], str]:
+    """Table IV as ``(header, rows, note)``: our time per phase (mean +- std over the filter-on task runs) beside
+    the paper's (``paper_results.json`` ``table_iv``; rows it lacks show ``-``)."""
     s = load_summary(summary)
     paper = paper_results() if paper is None else paper
     ref = {row["phase"]: row for row in paper.get("table_iv", {}).get("rows", [])}
-    lines = ["| Phase | ours (s) | paper (s) |", "| --- | --- | --- |"]
+    rows = []
     for key, name in TABLE_IV_PHASES:
         t = s["times"].get(key, {})
         ours = f"{t['mean_s']:.2f} ± {t['std_s']:.2f}" if t.get("n") else "-"
         p = ref.get(name)
         theirs = f"{p['mean_s']:.2f} ± {p['std_s']:.2f}" if p else "-"
-        lines.append(f"| {name} | {ours} | {theirs} |")
+        rows.append([name, ours, theirs])
     n = s["times"].get("grasp_planning", {}).get("n", 0)
-    lines.append("")
-    lines.append(f"Ours: {n} task runs with the viewpoint-aware filter on ({s['trials']} simulated trials x "
-                 f"{len(s['levels'])} completeness levels; a run stopped before a phase does not count for it). "
-                 "Paper: four real-robot experiments (i7-6700, GTX 980 Ti); its grasp and motion planners are GPD "
-                 "and MoveIt.")
-    return "\n".join(lines)
+    note = (f"Ours: {n} task runs with the viewpoint-aware filter on ({s['trials']} simulated trials x "
+            f"{len(s['levels'])} completeness levels; a run stopped before a phase does not count for it). "
+            "Paper: four real-robot experiments (i7-6700, GTX 980 Ti); its grasp and motion planners are GPD "
+            "and MoveIt.")
+    return ["Phase", "ours (s)", "paper (s)"], rows, note
+
+
+def table_iv_markdown(summary, paper: dict | None = None) -> str:
+    """Markdown of :func:`table_iv_rows`."""
+    header, rows, note = table_iv_rows(summary, paper)
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join([*lines, "", note])

@@ -45,3 +45,20 @@ def test_table_iv_has_paper_values():
     assert "| Motion planning (MoveIt) | 4.50 ± 0.10 | 10.58 ± 3.98 |" in md
     # without paper values the paper column is '-'
     assert "| Grasp planning (GPD) | 3.50 ± 0.10 | - |" in table_iv_markdown(_summary(), paper={})
+
+
+def test_report_has_the_trials_section(tmp_path):
+    from bishtorch.eval.report import write_report
+    from tests.eval import make_run
+
+    make_run(tmp_path / "runs", "pi1")
+    s = _summary()
+    path = tmp_path / "trials" / "summary.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(s))
+    files = write_report([tmp_path / "runs"], tmp_path / "report", log=None, trials=path)
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Grasping trials (Fig. 11, Fig. 12, Table IV)" in md
+    assert "| filter on | 1 | 2 | 3 | 4 |" in md and "| filter off | 0 | 1 | 2 | 3 |" in md
+    assert "| Object cluster extraction | 0.50 ± 0.10 | 8.35 ± 1.34 |" in md       # ours beside Table IV
+    assert {"trials_fig11.png", "trials_fig12.png"} <= {f.name for f in files}
