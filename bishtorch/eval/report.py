@@ -619,6 +619,7 @@ def _table2(doc: Doc, rows: list[Row], paper: Paper) -> None:
     for r in mine:
         variants.setdefault(f"{r.method} · {r.variant_label}", []).append(r)
     body = []
+    main_variant = max(variants, key=lambda k: len(variants[k]))
     for label, vrows in variants.items():
         by_ps = {r.params_label.lower(): r for r in vrows}
         names = [p["params"] for p in t2.get("rows", [])]
@@ -638,7 +639,7 @@ def _table2(doc: Doc, rows: list[Row], paper: Paper) -> None:
                 return f"{o} (paper {q})" if q is not None and str(o) != str(q) else str(o)
 
             if row is None:
-                if ref is None:
+                if ref is None or label != main_variant:    # "not run" rows only for the main variant
                     continue
                 body.append([ps, cell("w_g"), cell("slabs"), cell("K_vv"), label, "not run", fmt_acc(ref["cat_acc"]),
                              _NA, "not run", fmt_acc(ref["seg_acc"]), _NA, "not run", fmt_time(ref.get("time_s")),
