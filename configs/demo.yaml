@@ -28,6 +28,10 @@ scene:
     poses_per_arc: 4       # the default path's two arcs with 4 poses each: 8 poses (the full path has 16)
     ik_starts: 4           # IK from fewer starts than the default 15 (same joints to 1e-5 rad, ~2x faster)
     ik_iters: 80
+  grasp:                   # then the grasping task on the scene (DemoGraspCfg, bishtorch/cli/grasp.py): grasp.png
+    enabled: true
+    category: cup
+    part: handle
   pipeline:                # must equal `pipeline` of configs/scene.yaml (segment-scene reproduces the demo)
     fusion:
       voxel_size: 0.005

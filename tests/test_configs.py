@@ -3,9 +3,11 @@
 import pytest
 
 from baselines.pointnet.config import TrainRunCfg
+from bishtorch.cli.demo import build_settings as build_demo_settings
+from bishtorch.cli.grasp import GraspCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.cli.rd_build import RDBuildCfg
-from bishtorch.cli.scene import DemoSceneCfg, SegmentSceneCfg
+from bishtorch.cli.scene import SegmentSceneCfg
 from bishtorch.cli.trials import make_cfg as make_trials_cfg
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.config.schema import DemoCfg, EvalCfg
@@ -15,17 +17,17 @@ from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
 
 SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg, "rd_build": RDBuildCfg,
-           "scene": SegmentSceneCfg, "trials": TrialsCfg}
+           "scene": SegmentSceneCfg, "trials": TrialsCfg, "grasp": GraspCfg}
 
 
 def _demo(d: dict) -> DemoCfg:
-    build(DemoSceneCfg, d.pop("scene", None) or {}, "scene")      # the demo's scene part, as bishtorch demo does
-    return build(DemoCfg, d)
+    return build_demo_settings(d)[0]                              # as bishtorch demo does (scene parts checked)
 
 
 # How each entry point turns its composed config into settings (as its CLI does).
 BUILDERS = {name: (lambda d, cls=cls: build(cls, d)) for name, cls in SCHEMAS.items()}
 BUILDERS.update({"demo": _demo, "scene": lambda d: build(SegmentSceneCfg, {**d, "recording": "scan.mcap"}),
+                 "grasp": lambda d: build(GraspCfg, {**d, "recording": "scan.mcap"}),
                  "trials": make_trials_cfg})
 # Groups not (yet) used by a primary config compose on their own into their settings dataclass.
 GROUP_SCHEMAS = {"camera": CameraCfg, "scan": ScanPathCfg, "hand": HandCfg}

@@ -14,6 +14,12 @@ categorized and segmented by the viewpoint-aware BiSH-PA against the bank of all
 so that ``segment-scene`` reuses it). Writes ``scene.png``, ``scene_segmented.ply``, ``scan.mcap`` (the recording
 with the derived data: fused map, clusters, parts) and the per-phase seconds under ``summary["scene"]``.
 ``bishtorch segment-scene outputs/demo/scan.mcap`` gives the same clusters and labels.
+
+Then (``scene.grasp.enabled``, the default) the part-based grasping task on the demo scene, as ``bishtorch grasp``
+runs it on a recording (:mod:`bishtorch.cli.grasp`: occupancy grid of the scan, the start configuration at the
+last scan pose, grasps on the ``scene.grasp.part`` of the most confident ``scene.grasp.category`` cluster, IK and
+a collision-free motion): writes ``grasp.png`` and its outcome and per-phase seconds under
+``summary["scene"]["grasp"]``; a task failure is reported with its cause, never raised.
 """
 
 import dataclasses
@@ -37,8 +43,9 @@ from bishtorch.pipeline.render import label_images
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 
 
-def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None) -> dict:
-    """Run the demo with typed settings (``scene``: the scene part, ``None`` or disabled = none); returns the
+def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None, grasp=None) -> dict:
+    """Run the demo with typed settings (``scene``: the scene part, ``None`` or disabled = none; ``grasp``: the
+    task on the scene, a :class:`~bishtorch.cli.grasp.DemoGraspCfg`, ``None`` or disabled = none); returns the
     summary written to ``summary.json``."""
     device = resolve_device(cfg.device)
     out = os.path.abspath(cfg.out_dir)
@@ -121,7 +128,7 @@ def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None) -> dict:
         "files": [str(p) for p in (sil_png, lab_png, seg_png, ply, ply_pred)],
     }
     if with_scene:
-        summary["scene"] = _scene_part(cfg, scene, BishSegmenter(full_bank, seg_cfg), seg_cfg, out)
+        summary["scene"] = _scene_part(cfg, scene, BishSegmenter(full_bank, seg_cfg), seg_cfg, out, grasp)
         summary["files"] += summary["scene"]["files"]
         summary["total_seconds"] = time.perf_counter() - t0
     tmp = os.path.join(out, ".summary.json.tmp")
@@ -131,8 +138,10 @@ def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None) -> dict:
     return summary
 
 
-def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cfg: SegmenterCfg, out: str) -> dict:
-    """Scan a two-object scene, record it, read it back, fuse, cluster, segment; write the scene files."""
+def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cfg: SegmenterCfg, out: str,
+                grasp=None) -> dict:
+    """Scan a two-object scene, record it, read it back, fuse, cluster, segment; write the scene files; then
+    (``grasp`` enabled) the grasping task on it."""
     from bishtorch.cli.scene import _ground_truth, bank_cache_path, cluster_records, segment_scan, write_scene_files
     from bishtorch.data.procedural import make_object
     from bishtorch.scene.pipeline import simulate_scan
@@ -185,11 +194,48 @@ def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cf
         sec["write"] = time.perf_counter() - t
     finally:
         raw.unlink(missing_ok=True)
-    return {
+    result = {
         "objects": truth, "camera": dataclasses.asdict(cam), "poses": len(path), "map_points": len(res.surfels),
         "clusters": clusters, "seconds": sec, "total_seconds": sum(sec.values()), "bank": str(bank_path),
         "recording": str(files["mcap"]), "files": [str(files[k]) for k in ("png", "ply", "mcap")],
     }
+    if grasp is not None and grasp.enabled:
+        result["grasp"] = _grasp_part(grasp, res, scan_r, cam_r, segmenter, rec.metadata, out)
+        result["files"] += result["grasp"]["files"]
+    return result
+
+
+def _grasp_part(gc, res, scan, cam, segmenter: BishSegmenter, metadata: dict, out: str) -> dict:
+    """The grasping task on the demo scene (``bishtorch grasp``'s steps); a failure is reported, not raised."""
+    from bishtorch.cli.grasp import grasp_record, plan_scene_grasp, start_configuration, tool_path, write_grasp_files
+    from bishtorch.cli.scene import _ground_truth
+    from bishtorch.robot.kinematics import Robot
+    from bishtorch.scene.recording import RecordingError
+    from bishtorch.task import TaskError, evaluate_grasp
+
+    t0 = time.perf_counter()
+    try:
+        q_scan = start_configuration(scan, "the demo scan")
+        robot = Robot.load(dtype=torch.float32)
+        task, _ = plan_scene_grasp(res, scan, cam, segmenter, gc.category, gc.part, gc.occupancy, gc.task, q_scan,
+                                   robot)
+    except (RecordingError, TaskError) as e:
+        return {"status": "error", "cause": None, "message": " ".join(str(e).split()), "files": [],
+                "seconds": {"total": time.perf_counter() - t0}}
+    xyz = tool_path(robot, task.trajectory)
+    record = grasp_record(task, xyz)
+    if task.planned:
+        gt = {i: v["category"] for i, v in _ground_truth(metadata).items()}
+        record["ground_truth"] = evaluate_grasp(task.grasp.to(res.surfels.points.dtype), res.surfels, gc.category,
+                                                task.part, gc.task.hand, gt)
+    verdict = (f"planned on cluster {task.target_cluster}" if task.planned else f"failed: {task.cause}")
+    t = time.perf_counter()
+    files = write_grasp_files(Path(out), res, segmenter, task, gc.task.hand, xyz, None,
+                              f"demo scene: grasp the {gc.category} by its {task.part_name}: {verdict}")
+    record["seconds"]["write"] = time.perf_counter() - t
+    record["seconds"]["total"] = time.perf_counter() - t0
+    record["files"] = [str(files["png"])]
+    return record
 
 
 def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category: str,
@@ -205,6 +251,17 @@ def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category:
     return viz.put_title(viz.image_grid(rows, len(pick)), title)
 
 
+def build_settings(d: dict):
+    """The composed ``configs/demo.yaml`` -> ``(DemoCfg, DemoSceneCfg, DemoGraspCfg)`` (its ``scene`` and
+    ``scene.grasp`` parts are settings of :mod:`bishtorch.cli.scene` and :mod:`bishtorch.cli.grasp`)."""
+    from bishtorch.cli.grasp import DemoGraspCfg
+
+    d = dict(d)
+    scene_d = dict(d.pop("scene", None) or {})
+    grasp = build(DemoGraspCfg, scene_d.pop("grasp", None) or {}, "scene.grasp")
+    return build(DemoCfg, d), build(DemoSceneCfg, scene_d, "scene"), grasp
+
+
 def main(argv: list[str]) -> int:
     from hydra.errors import HydraException
 
@@ -217,12 +274,17 @@ def main(argv: list[str]) -> int:
     from bishtorch.scene.recording import RecordingError
 
     try:
-        d = compose("demo", argv)
-        scene = build(DemoSceneCfg, d.pop("scene", None) or {}, "scene")
-        cfg = build(DemoCfg, d)
+        from bishtorch.task import TaskError, part_index
+
+        cfg, scene, grasp = build_settings(compose("demo", argv))
         if scene.enabled:
             scene.scaled_camera()                      # bad camera settings fail before any work
-        summary = run(cfg, scene)
+        if scene.enabled and grasp.enabled:
+            try:
+                part_index(grasp.category, grasp.part)  # a bad request fails before any work
+            except TaskError as e:
+                raise ConfigError(f"scene.grasp: {e}") from None
+        summary = run(cfg, scene, grasp)
     except (ConfigError, FileNotFoundError, HydraException, SceneError, RecordingError) as e:
         print(f"bishtorch demo: {e}", file=sys.stderr)
         return 2
@@ -245,6 +307,13 @@ def main(argv: list[str]) -> int:
         for c in sc["clusters"]:
             print("  " + _cluster_line(c))
         print("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in sc["seconds"].items()))
+        g = sc.get("grasp")
+        if g is not None:
+            what = (f"planned on cluster {g['target_cluster']} (score {g['grasp_score']:.3f}, "
+                    f"{g['trajectory']['waypoints']} waypoints)" if g["status"] == "planned"
+                    else f"{g['status']}: {g['cause'] or ''} {' '.join(g['message'].split())}".strip())
+            print(f"grasp: the {g.get('category', '?')} by its {g.get('part', '?')}: {what}; "
+                  f"{g['seconds']['total']:.1f} s")
     for p in summary["files"]:
         print(f"  wrote {p}")
     return 0

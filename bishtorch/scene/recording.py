@@ -405,6 +405,56 @@ def register_derived(name: str, kind: DerivedKind) -> None:
     DERIVED[name] = kind
 
 
+def _encode_grasp(g: Mapping[str, Any], derived: Mapping[str, Any]):
+    """``grasp``: ``{"pose": [4, 4] world <- hand, "boxes": [(world <- box [4, 4], size [3]), ...] (the fingers,
+    the palm), "path": [N, 3] or None (the tool's path along the trajectory), "trajectory": [N, 6] or None}`` as a
+    foxglove.SceneUpdate (an entity ``grasp`` in ``world``: the boxes as cubes, the path as a line strip); the pose
+    and the trajectory are kept exactly in the ``bishtorch.derived.grasp`` metadata record."""
+    from foxglove_schemas_protobuf.Color_pb2 import Color
+    from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+    from foxglove_schemas_protobuf.Point3_pb2 import Point3
+    from foxglove_schemas_protobuf.Pose_pb2 import Pose
+    from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+    from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+    from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+
+    pb = _pb()
+
+    def pose(T):
+        T = np.asarray(torch.as_tensor(T).detach().cpu().double(), np.float64)
+        x, y, z, w = _mat_to_quat(T[:3, :3])
+        return Pose(position=Vector3(x=T[0, 3], y=T[1, 3], z=T[2, 3]), orientation=Quaternion(x=x, y=y, z=z, w=w))
+
+    T = np.asarray(torch.as_tensor(g["pose"]).detach().cpu().double(), np.float64).reshape(4, 4)
+    cubes = [CubePrimitive(pose=pose(B), size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
+                           color=Color(r=0.9, g=0.2, b=0.1, a=0.8)) for B, s in g.get("boxes", ())]
+    lines = []
+    path = g.get("path")
+    if path is not None and len(path):
+        pts = [Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in np.asarray(path, np.float64)]
+        lines.append(LinePrimitive(type=LinePrimitive.LINE_STRIP, pose=pose(np.eye(4)), thickness=0.004,
+                                   scale_invariant=False, points=pts, color=Color(r=0.1, g=0.4, b=0.9, a=1.0)))
+    ent = SceneEntity(timestamp=_stamp(0), frame_id=WORLD, id="grasp", cubes=cubes, lines=lines)
+    traj = g.get("trajectory")
+    meta = {"pose": json.dumps(T.tolist()),
+            "trajectory": json.dumps(None if traj is None else torch.as_tensor(traj).double().tolist())}
+    return pb["SceneUpdate"](entities=[ent]), meta
+
+
+def _decode_grasp(msg, meta) -> dict[str, Any]:
+    traj = json.loads(meta.get("trajectory", "null"))
+    if "pose" not in meta:
+        raise ValueError("no 'pose' in the bishtorch.derived.grasp metadata")
+    return {"pose": torch.tensor(json.loads(meta["pose"]), dtype=torch.float64),
+            "trajectory": None if traj is None else torch.tensor(traj, dtype=torch.float64),
+            "boxes": len(msg.entities[0].cubes) if msg.entities else 0}
+
+
+# The chosen grasp (``bishtorch grasp``): the fingers / palm as cubes, the tool path as a line strip.
+register_derived("grasp", DerivedKind("/grasp", _encode_grasp, _decode_grasp, point_cloud=False))
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Writing
 # ----------------------------------------------------------------------------------------------------------------

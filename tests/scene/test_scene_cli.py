@@ -173,14 +173,15 @@ def test_errors(result, work, recording, path, capsys):
 
 def test_configs_share_the_pipeline():
     """The demo's scene stages and segment-scene's are the same settings (the reproduction relies on it)."""
+    from bishtorch.cli.demo import build_settings
     from bishtorch.cli.hydra_compose import compose
-    from bishtorch.cli.scene import DemoSceneCfg, SceneStagesCfg, SegmentSceneCfg
+    from bishtorch.cli.scene import SceneStagesCfg, SegmentSceneCfg
     from bishtorch.config.convert import build
 
     demo, scene = compose("demo"), compose("scene")
     assert demo["scene"]["pipeline"] == scene["pipeline"]
-    assert build(SegmentSceneCfg, scene).pipeline == SceneStagesCfg() == build(DemoSceneCfg, demo["scene"]).pipeline
-    sc = build(DemoSceneCfg, demo["scene"])
+    sc = build_settings(demo)[1]
+    assert build(SegmentSceneCfg, scene).pipeline == SceneStagesCfg() == sc.pipeline
     cam = sc.scaled_camera()
     assert (cam.width, cam.height) == (320, 240) and abs(cam.fov_x_deg - sc.camera.fov_x_deg) < 1e-9
     assert sc.scan.poses_per_arc * len(sc.scan.elevations_deg) == 8
