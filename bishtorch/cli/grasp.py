@@ -47,6 +47,7 @@ from bishtorch.cli.scene import (
     cluster_records,
     fuse_and_cluster,
     part_clouds,
+    recording_args,
     scene_colors,
     segment_scan,
     segmenter_for,
@@ -386,15 +387,12 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(_usage())
         return 0
-    positional = [a for a in argv if "=" not in a]
-    overrides = [a for a in argv if "=" in a]
-    if len(positional) != 1:
-        print(f"bishtorch grasp: expected one recording, got {len(positional)} ({' '.join(positional) or 'none'}); "
-              "usage: bishtorch grasp REC.mcap category=NAME part=NAME [key=value ...] (--help)", file=sys.stderr)
+    args = recording_args(argv, "grasp", "REC.mcap category=NAME part=NAME [key=value ...]")
+    if args is None:
         return 2
     try:
-        d = compose("grasp", overrides)
-        d["recording"] = positional[0]
+        d = compose("grasp", args[1])
+        d["recording"] = args[0]
         if d.get("part") is not None:
             d["part"] = str(d["part"])
         cfg = build(GraspCfg, d)

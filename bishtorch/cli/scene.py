@@ -543,6 +543,17 @@ def _usage() -> str:
             "  settings: configs/scene.yaml (data=, views=, render.*, bank.*, bish=, pipeline.fusion.*, ...)")
 
 
+def recording_args(argv: list[str], command: str, usage: str) -> tuple[str, list[str]] | None:
+    """``(recording, overrides)`` of ``bishtorch COMMAND REC.mcap key=value ...``; prints the error and returns
+    ``None`` unless exactly one recording is given."""
+    positional = [a for a in argv if "=" not in a]
+    if len(positional) != 1:
+        print(f"bishtorch {command}: expected one recording, got {len(positional)} "
+              f"({' '.join(positional) or 'none'}); usage: bishtorch {command} {usage} (--help)", file=sys.stderr)
+        return None
+    return positional[0], [a for a in argv if "=" in a]
+
+
 def main(argv: list[str]) -> int:
     from hydra.errors import HydraException
 
@@ -551,16 +562,12 @@ def main(argv: list[str]) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(_usage())
         return 0
-    positional = [a for a in argv if "=" not in a]
-    overrides = [a for a in argv if "=" in a]
-    if len(positional) != 1:
-        print(f"bishtorch segment-scene: expected one recording, got {len(positional)} "
-              f"({' '.join(positional) or 'none'}); usage: bishtorch segment-scene REC.mcap [key=value ...] "
-              "(--help)", file=sys.stderr)
+    args = recording_args(argv, "segment-scene", "REC.mcap [key=value ...]")
+    if args is None:
         return 2
     try:
-        d = compose("scene", overrides)
-        d["recording"] = positional[0]
+        d = compose("scene", args[1])
+        d["recording"] = args[0]
         cfg = build(SegmentSceneCfg, d)
         result = run(cfg)
     except (ConfigError, RecordingError, SceneError, BankMismatchError, FileNotFoundError, HydraException,

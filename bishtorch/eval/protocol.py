@@ -190,37 +190,7 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
                    test_cloud: TestCloud | None = None) -> CloudResult:
     """Categorize and segment object ``obj`` of the store (its cloud ``cloud``) with a fold's segmenter;
     ``test_cloud`` (completeness protocol) replaces the cloud, its slabs and its views."""
-    if test_cloud is not None:
-        return _evaluate_test_cloud(seg, store, obj, test_cloud)
-    dev = seg.bank.labels.device
-    t0 = time.perf_counter()
-    index = render_views(CloudBatch.from_clouds([cloud]), seg.cfg.views, seg.cfg.render).index  # [1, V, H, W]
-    synchronize(dev)
-    tr = time.perf_counter()
-    test = seg.test_views(index, store.test_h[obj], store.test_v[obj])
-    t1 = time.perf_counter()
-    scores = seg.categorize_views(test)
-    c = int(scores[0].argmin())
-    synchronize(dev)
-    t2 = time.perf_counter()
-    pred = seg.segment_views(cloud, test, 0, c)
-    labels = pred.labels.cpu()
-    t3 = time.perf_counter()
-    gt = cloud.labels.cpu()
-    known = gt >= 0
-    right = pred.category == cloud.category
-    times = {"render": tr - t0, "cut": store.cut_s[obj] + (t1 - tr), "categorize": t2 - t1,
-             "segment": t3 - t2}
-    times["total"] = sum(times.values())
-    record = {"name": cloud.name, "category": cloud.category, "predicted": pred.category,
-              "num_points": int(known.sum()),
-              "num_correct": int((labels[known] == gt[known]).sum()) if right else None,
-              "time_s": times}
-    return CloudResult(record, labels)
-
-
-def _evaluate_test_cloud(seg: BishSegmenter, store: ViewStore, obj: int, tc: TestCloud) -> CloudResult:
-    """:func:`evaluate_cloud` on a completeness-protocol test cloud (its own slabs cut here unless ``tc.own``)."""
+    tc = test_cloud or TestCloud(cloud, True, None, 0.0, {})
     dev = seg.bank.labels.device
     cloud = tc.cloud
     t0 = time.perf_counter()
@@ -244,13 +214,15 @@ def _evaluate_test_cloud(seg: BishSegmenter, store: ViewStore, obj: int, tc: Tes
     gt = cloud.labels.cpu()
     known = gt >= 0
     right = pred.category == cloud.category
-    times = {"filter": tc.filter_s, "render": tr - t0, "cut": cut0 + (t1 - tr), "categorize": t2 - t1,
-             "segment": t3 - t2}
+    times = {"filter": tc.filter_s} if test_cloud is not None else {}
+    times.update({"render": tr - t0, "cut": cut0 + (t1 - tr), "categorize": t2 - t1, "segment": t3 - t2})
     times["total"] = sum(times.values())
     record = {"name": cloud.name, "category": cloud.category, "predicted": pred.category,
               "num_points": int(known.sum()),
-              "num_correct": int((labels[known] == gt[known]).sum()) if right else None,
-              "time_s": times, **tc.info, "views_used": int(test.valid.sum())}
+              "num_correct": int((labels[known] == gt[known]).sum()) if right else None, "time_s": times}
+    if test_cloud is None:
+        return CloudResult(record, labels)
+    record.update({**tc.info, "views_used": int(test.valid.sum())})
     return CloudResult(record, labels, cloud)
 
 
