@@ -235,9 +235,10 @@ def _check_run_folder(out, res, method):
         assert s["seg_acc"] == pytest.approx(res["repetitions"][0]["seg_acc"])
     else:
         assert s["seg_acc"] is None  # no segmenter: no points counted
-    files = write_report([out], out / "report", log=None)
-    md = next(f for f in files if f.suffix == ".md").read_text()
-    assert f"| {method} " in md or f"{method} |" in md
+    write_report([out], out / "report", log=None)
+    rows = json.loads((out / "report" / "results.json").read_text())
+    mine = [r for r in rows if r["method"] == method and r["table"] == "III"]
+    assert len(mine) == 1 and mine[0]["cat_acc"] == pytest.approx(s["cat_acc"])  # the report's row is this run
 
 
 def test_cli_transfer_tiny(tmp_path):
