@@ -52,8 +52,11 @@ def main(argv=None):
     import argparse
 
     args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    args.add_argument("--device", default="cpu", help="CPU only (the planner's collision world is built on the CPU)")
     args.add_argument("--repeats", type=int, default=3)
     a = args.parse_args(argv)
+    if a.device != "cpu":
+        args.error(f"--device {a.device}: this benchmark runs on the CPU only")
     payload = run(a.repeats)
     path = write_result("task", payload)
     for row in payload["runs"]:
