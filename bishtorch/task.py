@@ -320,9 +320,9 @@ _SPHERES: dict[int, LinkSpheres] = {}
 
 
 def _spheres(robot: Robot) -> LinkSpheres:
-    key = hash(robot._urdf)
+    key = hash(robot.urdf_text)
     if key not in _SPHERES:
-        _SPHERES[key] = fit_link_spheres(robot._urdf)
+        _SPHERES[key] = fit_link_spheres(robot.urdf_text)
     return _SPHERES[key]
 
 
@@ -382,11 +382,9 @@ def collision_world(grid: OccupancyGrid, robot: Robot, target_points: Tensor | N
     the robot's padded spheres along ``q_scan [F, 6]`` (the scan path's joint states). With ``plane [4]`` (the
     fitted table plane ``a x + b y + c z + d = 0``, unit normal up) and ``cfg.table_plane``, the voxels of the
     table layer (centres within one voxel of the plane) that hold no map point of ``map_points [N, 3]`` higher
-    than ``cfg.table_keep_height`` are replaced by the plane itself: the field becomes ``min(EDT of the other
-    obstacles, max(0, height above the plane) + voxel radius)`` (the voxel radius that the collision test
-    subtracts from every obstacle is added back, so the plane's clearance is exact; both terms are 1-Lipschitz,
-    so the validator's lower bound stays valid). Returns the :class:`~bishtorch.plan.collision.CollisionModel`
-    in the robot's dtype / device."""
+    than ``cfg.table_keep_height`` are replaced by the plane itself, tested exactly against the links' cells
+    (``plane=`` of :class:`~bishtorch.plan.collision.CollisionModel`). Returns the
+    :class:`~bishtorch.plan.collision.CollisionModel` in the robot's dtype / device."""
     spheres = _spheres(robot)
     res = grid.cfg.resolution
     mask = obstacle_mask(grid).cpu()
@@ -419,12 +417,10 @@ def collision_world(grid: OccupancyGrid, robot: Robot, target_points: Tensor | N
             layer &= ~held
         mask = mask & ~layer
     field_ = DistanceField.from_mask(mask.to(grid.device), grid.cfg.lo, res, robot.dtype)
-    dist = field_.dist.cpu()
-    if height is not None:
-        d_plane = height.clamp(min=0.0) + probe.voxel_radius
-        dist = torch.minimum(dist, d_plane.to(dist.dtype))
-    field_ = DistanceField(dist.to(robot.device), grid.cfg.lo, res)
-    return CollisionModel(robot, field_, cfg.collision, spheres)
+    field_ = DistanceField(field_.dist.to(robot.device), grid.cfg.lo, res)
+    # the plane stands for the table layer, which lies in the grid's x-y extent
+    xy = (grid.cfg.lo[:2], [lo + n * res for lo, n in zip(grid.cfg.lo[:2], mask.shape[:2], strict=True)])
+    return CollisionModel(robot, field_, cfg.collision, spheres, plane=None if height is None else pl, plane_xy=xy)
 
 
 # --- ground truth ------------------------------------------------------------------------------------------------
@@ -567,7 +563,11 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
     t0 = time.perf_counter()
     n_try = min(cfg.max_grasps, res.num_candidates)
     res.num_tried = n_try
-    hand_poses = gp.grasps.poses[:n_try].detach().double()
+    # the parallel gripper is symmetric under a half turn about its approach axis (hand x): each candidate is
+    # tried as it is and turned, which moves the wrist camera to the other side (often off the table)
+    turn = torch.diag(torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=torch.float64, device=pts.device))
+    base = gp.grasps.poses[:n_try].detach().double()
+    hand_poses = torch.stack([base, base @ turn], 1).reshape(-1, 4, 4)  # [2 n_try, 4, 4]: g, g turned, ...
     frames = to_gripper_frame(hand_poses, cfg.hand, "grasp_frame")
     if occupancy is None or q_scan is None:
         res.seconds["motion_planning"] = time.perf_counter() - t0
@@ -586,13 +586,15 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
     if not pr.success:
         return fail(CLASSIFICATION if wrong_class else MOTION_PLANNING,
                     f"no collision-free reachable trajectory to any of {n_try} grasps ({pr.status})")
-    g = int(pr.grasp_index)
+    g, rank = int(pr.grasp_index), int(pr.grasp_index) // 2
     res.planned = True
     res.grasp, res.grasp_frame = hand_poses[g].clone(), frames[g].clone()
-    res.grasp_score, res.grasp_rank = float(gp.scores[g]), g
+    res.grasp_score, res.grasp_rank = float(gp.scores[rank]), rank
+    res.evaluation["grasp_turned"] = bool(g % 2)
     res.trajectory, res.approach_start = pr.q.detach().cpu().clone(), int(pr.approach_start)
     res.evaluation["plan_method"] = pr.method
-    res.message = f"grasp {g} (score {res.grasp_score:.3f}) reached via {pr.method}"
+    res.message = (f"grasp {rank}{' (turned half a turn)' if g % 2 else ''} (score {res.grasp_score:.3f}) "
+                   f"reached via {pr.method}")
     if not gt:
         return res
     # 5. ground-truth scoring (never used above for planning)

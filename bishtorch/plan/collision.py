@@ -14,6 +14,14 @@ spheres that contain it (the documented fitting rule is in :class:`SphereFitCfg`
 with an obstacle voxel when ``D(c) < r + voxel_radius``; the default ``voxel_radius = sqrt(3) / 2 * R_octree``
 (the voxel cube's circumscribed sphere) makes the voxel test conservative.
 
+Table plane (optional, ``plane=`` of :class:`CollisionModel`): the half-space below a fitted plane is an
+obstacle tested against each sphere's own *cell* (the piece of the primitive the sphere circumscribes: a box
+cell, a cylinder slice or the sphere itself), not against the sphere. The clearance of a convex cell to the
+plane is exact in closed form, ``height(centre) - support(n)`` with ``support = sum_i |n . a_i| h_i`` for a box of
+half-extents ``h_i`` along axes ``a_i``, ``|n . a| h + r sqrt(1 - (n . a)^2)`` for a cylinder slice and ``r`` for a
+sphere, so a fingertip 4 mm above the table is free where its 1 cm sphere would not be. The world clearance of
+an element is the smaller of its field clearance and its plane clearance.
+
 Self-collision (simple rule, :class:`CollisionCfg`): only the tool (``link_6``, gripper housing, fingers, camera)
 against ``base_link``, ``link_1`` and ``link_2``. Neighbouring links always overlap through their joint spheres;
 the forearm (``link_3``) against the tool is left out because their spheres touch at the wrist in ordinary
@@ -97,31 +105,48 @@ class SphereFitCfg:
 
 
 class LinkSpheres(NamedTuple):
-    """Robot collision spheres, ``K`` in all.
+    """Robot collision spheres, ``K`` in all, with the cell each one circumscribes (for the plane test).
 
     Attributes:
         links: ``K`` link names.
         centers: ``[K, 3]`` centres in their link frame [m] (float64).
         radii: ``[K]`` radii [m] (float64).
+        axes: ``[K, 3, 3]`` cell axes in the link frame (columns; a cylinder slice's axis is the third).
+        half: ``[K, 3]`` cell half-extents along ``axes`` (a cylinder slice: ``(0, 0, half length)``).
+        disk: ``[K]`` cylinder-slice radius (0 for other cells).
+        ball: ``[K]`` sphere-primitive radius (0 for other cells).
     """
 
     links: tuple[str, ...]
     centers: Tensor
     radii: Tensor
+    axes: Tensor | None = None
+    half: Tensor | None = None
+    disk: Tensor | None = None
+    ball: Tensor | None = None
+
+
+def _cell_support(axes: Tensor, half: Tensor, disk: Tensor, ball: Tensor, n: Tensor) -> Tensor:
+    """Support ``max_x n . (x - centre)`` of the cells along unit directions ``n [..., K, 3]`` given in the
+    cells' parent frame (``axes [..., K, 3, 3]`` columns = cell axes in that frame) -> ``[..., K]``."""
+    m = (axes.transpose(-1, -2) @ n[..., None]).squeeze(-1)  # [..., K, 3] n in cell coordinates
+    return (m.abs() * half).sum(-1) + disk * m[..., :2].norm(dim=-1) + ball  # |m_xy| = sqrt(1 - m_z^2)
 
 
 def fit_link_spheres(urdf: str | Path | None = None, cfg: SphereFitCfg = SphereFitCfg()) -> LinkSpheres:
     """Spheres covering every collision primitive of the URDF (rule: :class:`SphereFitCfg`)."""
-    links, centers, radii = [], [], []
+    links, centers, radii, half, disk, ball, rots = [], [], [], [], [], [], []
     for p in collision_primitives(urdf):
         if p.kind == "sphere":
             local, rad = np.zeros((1, 3)), np.array([p.size[0]])
+            h, dk, bl = np.zeros((1, 3)), np.zeros(1), rad.copy()
         elif p.kind == "cylinder":
             r, L = p.size
             n = max(1, math.ceil(L / (cfg.cylinder_spacing * r) - 1e-9))
             z = -L / 2 + (np.arange(n) + 0.5) * L / n
             local = np.stack([np.zeros(n), np.zeros(n), z], 1)
             rad = np.full(n, math.hypot(r, L / (2 * n)))
+            h, dk, bl = np.tile([0.0, 0.0, L / (2 * n)], (n, 1)), np.full(n, r), np.zeros(n)
         else:
             size = np.array(p.size)
             n = np.maximum(1, np.ceil(size / (cfg.box_spacing * size.min()) - 1e-9)).astype(int)
@@ -129,10 +154,13 @@ def fit_link_spheres(urdf: str | Path | None = None, cfg: SphereFitCfg = SphereF
             axes = [-size[a] / 2 + (np.arange(n[a]) + 0.5) * cell[a] for a in range(3)]
             local = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
             rad = np.full(local.shape[0], 0.5 * float(np.linalg.norm(cell)))
+            h, dk, bl = np.tile(cell / 2, (len(rad), 1)), np.zeros(len(rad)), np.zeros(len(rad))
         centers.append(local @ p.pose[:3, :3].T + p.pose[:3, 3])
         radii.append(rad)
+        half.append(h), disk.append(dk), ball.append(bl), rots.append(np.repeat(p.pose[None, :3, :3], len(rad), 0))
         links += [p.link] * len(rad)
-    return LinkSpheres(tuple(links), torch.from_numpy(np.concatenate(centers)), torch.from_numpy(np.concatenate(radii)))
+    cat = [torch.from_numpy(np.concatenate(v)) for v in (centers, radii, rots, half, disk, ball)]
+    return LinkSpheres(tuple(links), *cat)
 
 
 def obstacle_mask(grid: OccupancyGrid) -> Tensor:
@@ -277,33 +305,75 @@ class CollisionCfg:
 
 
 class CollisionModel:
-    """Robot spheres + world field: batched collision cost and check on joint configurations.
+    """Robot spheres + world field (+ an optional table plane): batched collision cost and check on joint
+    configurations.
 
     Args:
         robot: the arm (its dtype / device are used).
-        field: the world.
+        field: the world's obstacle voxels.
         cfg: settings.
-        spheres: default :func:`fit_link_spheres` of the packaged URDF.
+        spheres: default :func:`fit_link_spheres` of the robot's URDF.
+        plane: ``[4]`` ``(a, b, c, d)`` with unit normal ``(a, b, c)``: the half-space ``a x + b y + c z + d < 0``
+            is an obstacle, tested exactly against each sphere's cell (module docstring); ``None``: no plane.
+        plane_xy: ``(lo [2], hi [2])``: the plane is an obstacle only above this ``x, y`` rectangle (the table;
+            the robot's base stands beside it). An element's plane clearance is then ``max(plane clearance,
+            x-y distance of its centre to the rectangle - radius)``, both lower bounds of its distance to the
+            obstacle. ``None``: the plane is unbounded.
     """
 
     def __init__(self, robot: Robot, field: DistanceField, cfg: CollisionCfg = CollisionCfg(),
-                 spheres: LinkSpheres | None = None):
+                 spheres: LinkSpheres | None = None, plane: Tensor | None = None, plane_xy=None):
         self.robot, self.field, self.cfg = robot, field, cfg
-        spheres = spheres or fit_link_spheres(robot._urdf)
+        spheres = spheres or fit_link_spheres(robot.urdf_text)
         dt, dev = robot.dtype, robot.device
         self.links = spheres.links
         self.frame_index = torch.tensor([robot.frames.index(n) for n in spheres.links], device=dev)
         self.centers = spheres.centers.to(dtype=dt, device=dev)
         self.radii = spheres.radii.to(dtype=dt, device=dev)
+        self.plane = None if plane is None else torch.as_tensor(plane).to(dtype=dt, device=dev).flatten()
+        if self.plane is not None:
+            if self.plane.numel() != 4 or spheres.axes is None:
+                raise ValueError("plane must be [4] (a, b, c, d) and the spheres must carry their cells")
+            self.plane = self.plane / self.plane[:3].norm()
+            self.plane_xy = None if plane_xy is None else tuple(
+                torch.as_tensor(v).to(dtype=dt, device=dev).flatten()[:2] for v in plane_xy)
+            self.cell_axes, self.cell_half, self.cell_disk, self.cell_ball = (
+                t.to(dtype=dt, device=dev) for t in (spheres.axes, spheres.half, spheres.disk, spheres.ball))
         self.voxel_radius = (math.sqrt(3) / 2 * field.resolution) if cfg.voxel_radius is None else cfg.voxel_radius
         tool = torch.tensor([n in TOOL_LINKS for n in spheres.links], device=dev)
         other = torch.tensor([n in SELF_CHECK_LINKS for n in spheres.links], device=dev)
         self._pairs = torch.nonzero(tool[:, None] & other[None]).T  # [2, Q]
 
+    def _poses(self, q: Tensor) -> Tensor:
+        """``q [N, 6]`` -> ``[N, K, 4, 4]`` poses of each sphere's link in the base frame."""
+        return link_poses(self.robot, q, self.cfg.opening)[:, self.frame_index]
+
+    def _centers(self, T: Tensor) -> Tensor:
+        return (T[..., :3, :3] @ self.centers[:, :, None]).squeeze(-1) + T[..., :3, 3]
+
     def sphere_centers(self, q: Tensor) -> Tensor:
         """``q [N, 6]`` -> ``[N, K, 3]`` sphere centres in the base frame (differentiable)."""
-        T = link_poses(self.robot, q, self.cfg.opening)[:, self.frame_index]  # [N, K, 4, 4]
-        return (T[..., :3, :3] @ self.centers[:, :, None]).squeeze(-1) + T[..., :3, 3]
+        return self._centers(self._poses(q))
+
+    def plane_clearance(self, T: Tensor, c: Tensor) -> Tensor:
+        """Exact clearance ``[N, K]`` of each sphere's cell above the plane (negative: below it), from the link
+        poses ``T [N, K, 4, 4]`` and the centres ``c [N, K, 3]`` (differentiable)."""
+        n, d = self.plane[:3], self.plane[3]
+        axes = T[..., :3, :3] @ self.cell_axes                                  # [N, K, 3, 3] cell axes, base
+        support = _cell_support(axes, self.cell_half, self.cell_disk, self.cell_ball, n.expand(c.shape))
+        clear = c @ n + d - support
+        if self.plane_xy is not None:
+            lo, hi = self.plane_xy
+            out = torch.maximum(lo - c[..., :2], c[..., :2] - hi).clamp(min=0)  # [N, K, 2]
+            clear = torch.maximum(clear, out.norm(dim=-1) - self.radii)
+        return clear
+
+    def _world(self, T: Tensor, c: Tensor, exact: bool) -> Tensor:
+        d = self.field.lower_bound(c) if exact else self.field.query(c)
+        world = d.to(c.dtype) - self.radii - self.voxel_radius
+        if self.plane is not None:
+            world = torch.minimum(world, self.plane_clearance(T, c))
+        return world
 
     def _self_clearance(self, c: Tensor) -> Tensor:
         """``[N, K, 3]`` -> ``[N, Q]`` clearance of the self-collision pairs [m]."""
@@ -313,16 +383,17 @@ class CollisionModel:
     def clearance(self, q: Tensor, exact: bool = False) -> tuple[Tensor, Tensor]:
         """``q [N, 6]`` -> ``(world [N, K], self [N, Q])`` clearances [m] (negative: penetration); ``exact``
         uses the field's lower bound (the validator) instead of the trilinear value (the cost)."""
-        c = self.sphere_centers(q)
-        d = self.field.lower_bound(c) if exact else self.field.query(c)
-        world = d.to(q.dtype) - self.radii - self.voxel_radius
+        T = self._poses(q)
+        c = self._centers(T)
         selfc = self._self_clearance(c) if self.cfg.self_collision else c.new_zeros(c.shape[0], 0)
-        return world, selfc
+        return self._world(T, c, exact), selfc
 
     def collision_cost(self, q: Tensor, margin: float | None = None) -> Tensor:
-        """``q [B, W, 6]`` -> ``[B, W]`` sum over spheres of ``relu(margin - clearance)^2`` (differentiable)."""
+        """``q [B, W, 6]`` -> ``[B, W]`` sum over spheres of ``relu(margin - clearance)^2`` (differentiable; the
+        field and the plane terms are summed separately)."""
         m = self.cfg.margin if margin is None else margin
-        c = self.sphere_centers(q.reshape(-1, 6))  # [N, K, 3]
+        T = self._poses(q.reshape(-1, 6))
+        c = self._centers(T)  # [N, K, 3]
         r = (self.radii + self.voxel_radius).expand(c.shape[:2])
         with torch.no_grad():  # only spheres within the margin get a differentiable lookup
             near = self.field.query(c) - r < m
@@ -330,6 +401,8 @@ class CollisionModel:
         if bool(near.any()):
             pen = torch.relu(m - (self.field.query(c[near]).to(c.dtype) - r[near])).pow(2)
             world = world.index_add(0, torch.nonzero(near)[:, 0], pen)
+        if self.plane is not None:
+            world = world + torch.relu(m - self.plane_clearance(T, c)).pow(2).sum(-1)
         if self.cfg.self_collision and self._pairs.shape[1]:
             with torch.no_grad():
                 close = self._self_clearance(c) < m  # [N, Q]
@@ -341,25 +414,31 @@ class CollisionModel:
         return world.reshape(q.shape[:-1])
 
     @torch.no_grad()
-    def exact_clearance(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3])`` with the field's lower bound (the
-        validator's quantities), chunked by ``cfg.chunk`` configurations."""
+    def _exact(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3], link rotations [N, K, 3, 3])`` with
+        the field's lower bound, chunked by ``cfg.chunk`` configurations."""
         flat = q.reshape(-1, 6).to(dtype=self.robot.dtype, device=self.robot.device)
         parts = []
         for s in range(0, flat.shape[0], self.cfg.chunk):
-            c = self.sphere_centers(flat[s:s + self.cfg.chunk])
-            world = self.field.lower_bound(c).to(c.dtype) - self.radii - self.voxel_radius
+            T = self._poses(flat[s:s + self.cfg.chunk])
+            c = self._centers(T)
             selfc = self._self_clearance(c) if self.cfg.self_collision else c.new_zeros(c.shape[0], 0)
-            parts.append((world, selfc, c))
+            parts.append((self._world(T, c, exact=True), selfc, c, T[..., :3, :3]))
         if not parts:
-            z = flat.new_zeros(0, len(self.links))
-            return z, flat.new_zeros(0, self._pairs.shape[1]), flat.new_zeros(0, len(self.links), 3)
+            K = len(self.links)
+            return (flat.new_zeros(0, K), flat.new_zeros(0, self._pairs.shape[1]), flat.new_zeros(0, K, 3),
+                    flat.new_zeros(0, K, 3, 3))
         return tuple(torch.cat(t) for t in zip(*parts, strict=True))
+
+    def exact_clearance(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3])`` with the field's lower bound (the
+        validator's quantities), chunked by ``cfg.chunk`` configurations."""
+        return self._exact(q)[:3]
 
     @torch.no_grad()
     def in_collision(self, q: Tensor) -> Tensor:
-        """``q [..., 6]`` -> ``[...]`` bool: some sphere within a voxel (conservative lower-bound test) or a
-        self-collision pair overlapping. Joint limits are not checked here."""
+        """``q [..., 6]`` -> ``[...]`` bool: some sphere within a voxel (conservative lower-bound test), some cell
+        below the plane, or a self-collision pair overlapping. Joint limits are not checked here."""
         world, selfc, _ = self.exact_clearance(q)
         hit = (world < 0).any(-1) | (selfc < 0).any(-1)
         return hit.reshape(q.shape[:-1]).to(q.device)
@@ -368,15 +447,21 @@ class CollisionModel:
     def segment_in_collision(self, q: Tensor, arc_factor: float = 1.01) -> Tensor:
         """Swept check of the polyline ``q [M, 6]`` -> ``[M - 1]`` bool per segment ``k -> k + 1``.
 
-        Clearances are 1-Lipschitz in a sphere's centre, so a sphere whose centre travels a path of length ``L``
-        stays free when ``clear_k + clear_{k+1} >= L`` (every point of the path is within ``s`` of one end and
-        ``L - s`` of the other); ``L`` is taken as ``arc_factor`` times the chord (for joint steps of about a
-        degree the arc exceeds the chord by ~1e-4 relative). Self pairs use ``L_a + L_b``. Endpoints themselves
-        must be free.
+        Clearances are 1-Lipschitz in the motion of the element's points, so an element whose points travel
+        paths of length at most ``L`` stays free when ``clear_k + clear_{k+1} >= L`` (every point of the path is
+        within ``s`` of one end and ``L - s`` of the other). For a sphere against the field the points' travel
+        is the centre's; against the plane, a cell point at most ``r`` from the centre also turns with its
+        link: ``L <= |dc| + ||dR||_F r / sqrt(2)`` (``||dR||_2 = 2 sin(theta / 2) = ||dR||_F / sqrt(2)``). ``L``
+        is ``arc_factor`` times these chords (for joint steps of about a degree the arc exceeds the chord by
+        ~1e-4 relative). Self pairs use ``L_a + L_b`` of the centres. Endpoints themselves must be free.
         """
-        world, selfc, c = self.exact_clearance(q)
+        world, selfc, c, R = self._exact(q)
         move = arc_factor * (c[1:] - c[:-1]).norm(dim=-1)  # [M-1, K]
-        bad = (world[1:] < 0).any(-1) | (world[:-1] < 0).any(-1) | ((world[1:] + world[:-1]) < move).any(-1)
+        reach = move
+        if self.plane is not None:
+            turn = (R[1:] - R[:-1]).flatten(-2).norm(dim=-1) / math.sqrt(2)  # [M-1, K]
+            reach = move + arc_factor * turn * self.radii
+        bad = (world[1:] < 0).any(-1) | (world[:-1] < 0).any(-1) | ((world[1:] + world[:-1]) < reach).any(-1)
         if selfc.shape[1]:
             a, b = self._pairs
             bad |= (selfc[1:] < 0).any(-1) | (selfc[:-1] < 0).any(-1)

@@ -88,6 +88,11 @@ class Robot:
         return Robot(self._urdf, device if device is not None else self.device, dtype or self.dtype)
 
     @property
+    def urdf_text(self) -> str:
+        """The URDF the robot was built from (its collision primitives give the planner's spheres)."""
+        return self._urdf
+
+    @property
     def joint_limits(self) -> tuple[Tensor, Tensor]:
         """``(lower [6], upper [6])`` arm joint limits [rad]."""
         return self.q_lower, self.q_upper

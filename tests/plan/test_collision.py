@@ -12,6 +12,8 @@ from bishtorch._reference.plan import (
     field_lower_bound_naive,
     field_query_naive,
     in_collision_naive,
+    plane_clearance_naive,
+    primitive_lowest_naive,
 )
 from bishtorch.plan.collision import (
     CollisionCfg,
@@ -22,10 +24,11 @@ from bishtorch.plan.collision import (
     fit_link_spheres,
     obstacle_mask,
 )
-from bishtorch.plan.ik import sample_configurations
+from bishtorch.plan.ik import IKCfg, sample_configurations, solve_ik
+from bishtorch.plan.validate import densify
 from bishtorch.robot.kinematics import Robot
 from bishtorch.scene.occupancy import FREE, OCCUPIED, UNKNOWN
-from tests.plan.scenes import Q_SCAN_END, box_grid, model_for
+from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose, model_for
 
 
 @pytest.fixture(scope="module")
@@ -217,3 +220,100 @@ class TestCollisionModel:
         a, b = on._pairs
         assert {on.links[i] for i in b.tolist()} == {"base_link", "link_1", "link_2"}
         assert "link_3" not in {on.links[i] for i in a.tolist()}
+
+
+class TestTablePlane:
+    """The table as an exact plane against each sphere's cell (box cells, cylinder slices, spheres)."""
+
+    EMPTY = DistanceField.from_mask(torch.zeros(2, 2, 2, dtype=torch.bool), (5.0, 5.0, 5.0), 0.1, torch.float64)
+    TABLE_XY = ((0.55, -0.5), (1.35, 0.5))
+
+    def _model(self, robot, plane, xy=TABLE_XY):
+        return CollisionModel(robot, self.EMPTY, CollisionCfg(), plane=torch.tensor(plane, dtype=torch.float64),
+                              plane_xy=xy)
+
+    def _down(self, robot, z: float) -> torch.Tensor:
+        """A configuration with the grasp frame at ``z`` above the table, approaching straight down."""
+        ik = solve_ik(robot, down_pose((0.95, 0.05, z))[None], IKCfg(num_seeds=16),
+                      q_ref=torch.tensor(Q_SCAN_END, dtype=torch.float64))
+        assert bool(ik.reachable[0])
+        return ik.best[0]
+
+    def test_matches_twin(self, robot64):
+        n = torch.tensor([0.05, -0.03, 1.0], dtype=torch.float64)
+        n = n / n.norm()
+        model = self._model(robot64, [*n.tolist(), -0.02])
+        q = torch.cat([torch.tensor([Q_SCAN_END], dtype=torch.float64), sample_configurations(robot64, 4, seed=3),
+                       self._down(robot64, 0.03)[None]])
+        T = model._poses(q)
+        fast = model.plane_clearance(T, model._centers(T))
+        ref = torch.tensor([plane_clearance_naive(model, qi) for qi in q.tolist()], dtype=torch.float64)
+        torch.testing.assert_close(fast, ref, atol=1e-6, rtol=0)
+        assert torch.equal(model.in_collision(q), in_collision_naive(model, q))
+
+    def test_cells_are_the_primitives(self, robot64):
+        """Without the rectangle, the lowest cell of a link is the lowest point of its primitives (cells
+        partition them), so the plane test is exact, not an over-approximation."""
+        plane = [0.0, 0.0, 1.0, 0.0]
+        model = self._model(robot64, plane, xy=None)
+        prims = collision_primitives(robot64.urdf_text)
+        for qi in [Q_SCAN_END, self._down(robot64, 0.03).tolist()]:
+            T = model._poses(torch.tensor([qi], dtype=torch.float64))
+            cells = model.plane_clearance(T, model._centers(T))[0]
+            lowest = primitive_lowest_naive(robot64, qi, plane, model.cfg.opening)
+            for link in {p.link for p in prims}:
+                mine = torch.tensor([k for k, n in enumerate(model.links) if n == link])
+                ref = min(v for v, p in zip(lowest, prims, strict=True) if p.link == link)
+                assert abs(float(cells[mine].min()) - ref) < 1e-6, link
+
+    def test_fingertips_close_to_the_table(self, robot64):
+        """Fingertips 2 mm above the table: free for the cells, in collision for their spheres."""
+        q = self._down(robot64, 0.032)
+        prims = collision_primitives(robot64.urdf_text)
+        lowest = min(v for v, p in zip(primitive_lowest_naive(robot64, q.tolist(), [0, 0, 1.0, 0], 0.08), prims,
+                                       strict=True) if p.link.startswith("finger"))
+        model = self._model(robot64, [0.0, 0.0, 1.0, 2e-3 - lowest])  # table 2 mm below the lowest point
+        assert not bool(model.in_collision(q[None])[0])
+        c = model.sphere_centers(q[None])[0]
+        assert float((c[:, 2] + model.plane[3] - model.radii).min()) < 0  # the sphere test would collide
+        below = self._model(robot64, [0.0, 0.0, 1.0, -2e-3 - lowest])  # 2 mm into the table
+        assert bool(below.in_collision(q[None])[0])
+
+    def test_rectangle(self, robot64):
+        """The base stands below the table's plane but beside the table: free only with the rectangle."""
+        q = torch.tensor([Q_SCAN_END], dtype=torch.float64)
+        assert bool(self._model(robot64, [0.0, 0.0, 1.0, 0.0], xy=None).in_collision(q)[0])
+        assert not bool(self._model(robot64, [0.0, 0.0, 1.0, 0.0]).in_collision(q)[0])
+
+    def test_swept_check_is_conservative(self, robot64):
+        """A segment accepted by the swept check has every finely interpolated configuration free, also when
+        the cells turn (the rotation term of the travel bound)."""
+        q0, q1 = self._down(robot64, 0.12), self._down(robot64, 0.03)
+        q1 = q1.clone()
+        q1[5] += 0.6                                              # descend while turning the wrist
+        path = densify(torch.stack([q0, q1]), math.radians(1.0))
+        tool = [p.link in ("finger_left", "finger_right", "gripper_base", "camera_optical")
+                for p in collision_primitives(robot64.urdf_text)]
+        lows = [min(v for v, t in zip(primitive_lowest_naive(robot64, qi, [0, 0, 1.0, 0], 0.08, rim=90), tool,
+                                      strict=True) if t) for qi in path.tolist()]
+        model = self._model(robot64, [0.0, 0.0, 1.0, -0.01 - min(lows)])  # the last cm of the descent collides
+        bad = model.segment_in_collision(path)
+        assert bool(bad.any()) and not bool(bad.all())
+        t = torch.linspace(0, 1, 11, dtype=torch.float64)[:, None]
+        for k in torch.nonzero(~bad).flatten().tolist():
+            fine = path[k] + t * (path[k + 1] - path[k])
+            assert not bool(model.in_collision(fine).any())
+
+    def test_cost(self, robot64):
+        model = self._model(robot64, [0.0, 0.0, 1.0, 0.0])
+        q = torch.stack([self._down(robot64, z) for z in (0.05, 0.035)])[None].requires_grad_(True)
+        cost = model.collision_cost(q)
+        T = model._poses(q.detach()[0])
+        plane = model.plane_clearance(T, model._centers(T))
+        world, selfc = model.clearance(q.detach()[0])
+        m = model.cfg.margin
+        ref = torch.relu(m - plane).pow(2).sum(-1) + torch.relu(m - selfc).pow(2).sum(-1)  # field: far away
+        torch.testing.assert_close(cost[0], ref, atol=1e-12, rtol=0)
+        assert float(cost[0, 1].detach()) > float(cost[0, 0].detach()) > 0
+        (g,) = torch.autograd.grad(cost.sum(), q)
+        assert bool(torch.isfinite(g).all()) and float(g.abs().sum()) > 0

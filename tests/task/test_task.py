@@ -174,7 +174,13 @@ def test_collision_world_start_free(world, robot):
     unswept = collision_world(blind, robot, None, None, replace(TASK_CFG, clear_robot=False))
     assert not bool(swept.in_collision(q.float()).any())
     assert int((swept.field.dist == 0).sum()) < int((unswept.field.dist == 0).sum()) == blind.logodds.numel()
-    # the target's voxels are cleared, the plane replaces the table layer (field ~ height above the table there)
-    assert int(obstacle_mask(world["occ"]).sum()) > int((model.field.dist == 0).sum())
-    p = torch.tensor([[0.7, 0.35, 0.05]])
-    assert abs(float(model.field.query(p)[0]) - (0.05 + model.voxel_radius)) < 0.02
+    # the target's voxels are cleared; the fitted plane replaces the table layer (voxel centres within one voxel
+    # of it): most of the layer's obstacles leave the field; the model's plane is the fitted one, bounded by the
+    # grid's x-y extent
+    obst = obstacle_mask(world["occ"])
+    assert int(obst.sum()) > int((model.field.dist == 0).sum())
+    pl = st.segmentation.plane.double()
+    layer = (world["occ"].centers().double() @ pl[:3] + pl[3]).abs() < world["occ"].cfg.resolution
+    assert float(obst[layer].float().mean()) > 0.9 > 0.2 > float((model.field.dist[layer] == 0).float().mean())
+    torch.testing.assert_close(model.plane.double(), pl / pl[:3].norm(), atol=1e-6, rtol=0)
+    torch.testing.assert_close(model.plane_xy[0].double(), torch.tensor(world["occ"].cfg.lo[:2]).double())
