@@ -368,12 +368,15 @@ class CollisionModel:
             clear = torch.maximum(clear, out.norm(dim=-1) - self.radii)
         return clear
 
-    def _world(self, T: Tensor, c: Tensor, exact: bool) -> Tensor:
+    def _world_parts(self, T: Tensor, c: Tensor, exact: bool) -> tuple[Tensor, Tensor | None]:
+        """``(field clearance [N, K], plane clearance [N, K] or None)``."""
         d = self.field.lower_bound(c) if exact else self.field.query(c)
-        world = d.to(c.dtype) - self.radii - self.voxel_radius
-        if self.plane is not None:
-            world = torch.minimum(world, self.plane_clearance(T, c))
-        return world
+        return d.to(c.dtype) - self.radii - self.voxel_radius, (
+            None if self.plane is None else self.plane_clearance(T, c))
+
+    def _world(self, T: Tensor, c: Tensor, exact: bool) -> Tensor:
+        field_, plane = self._world_parts(T, c, exact)
+        return field_ if plane is None else torch.minimum(field_, plane)
 
     def _self_clearance(self, c: Tensor) -> Tensor:
         """``[N, K, 3]`` -> ``[N, Q]`` clearance of the self-collision pairs [m]."""
@@ -414,26 +417,31 @@ class CollisionModel:
         return world.reshape(q.shape[:-1])
 
     @torch.no_grad()
-    def _exact(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3], link rotations [N, K, 3, 3])`` with
-        the field's lower bound, chunked by ``cfg.chunk`` configurations."""
+    def _exact(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """``q [N, 6]`` -> ``(field clearance [N, K], plane clearance [N, K] (+inf without a plane), self [N, Q],
+        centres [N, K, 3], link rotations [N, K, 3, 3])`` with the field's lower bound, chunked by ``cfg.chunk``
+        configurations."""
         flat = q.reshape(-1, 6).to(dtype=self.robot.dtype, device=self.robot.device)
         parts = []
         for s in range(0, flat.shape[0], self.cfg.chunk):
             T = self._poses(flat[s:s + self.cfg.chunk])
             c = self._centers(T)
             selfc = self._self_clearance(c) if self.cfg.self_collision else c.new_zeros(c.shape[0], 0)
-            parts.append((self._world(T, c, exact=True), selfc, c, T[..., :3, :3]))
+            field_, plane = self._world_parts(T, c, exact=True)
+            parts.append((field_, torch.full_like(field_, math.inf) if plane is None else plane, selfc, c,
+                          T[..., :3, :3]))
         if not parts:
             K = len(self.links)
-            return (flat.new_zeros(0, K), flat.new_zeros(0, self._pairs.shape[1]), flat.new_zeros(0, K, 3),
+            z = flat.new_zeros(0, K)
+            return (z, z.clone(), flat.new_zeros(0, self._pairs.shape[1]), flat.new_zeros(0, K, 3),
                     flat.new_zeros(0, K, 3, 3))
         return tuple(torch.cat(t) for t in zip(*parts, strict=True))
 
     def exact_clearance(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3])`` with the field's lower bound (the
         validator's quantities), chunked by ``cfg.chunk`` configurations."""
-        return self._exact(q)[:3]
+        field_, plane, selfc, c, _ = self._exact(q)
+        return torch.minimum(field_, plane), selfc, c
 
     @torch.no_grad()
     def in_collision(self, q: Tensor) -> Tensor:
@@ -455,13 +463,13 @@ class CollisionModel:
         is ``arc_factor`` times these chords (for joint steps of about a degree the arc exceeds the chord by
         ~1e-4 relative). Self pairs use ``L_a + L_b`` of the centres. Endpoints themselves must be free.
         """
-        world, selfc, c, R = self._exact(q)
+        field_, plane, selfc, c, R = self._exact(q)
+        world = torch.minimum(field_, plane)
         move = arc_factor * (c[1:] - c[:-1]).norm(dim=-1)  # [M-1, K]
-        reach = move
+        bad = (world[1:] < 0).any(-1) | (world[:-1] < 0).any(-1) | ((field_[1:] + field_[:-1]) < move).any(-1)
         if self.plane is not None:
             turn = (R[1:] - R[:-1]).flatten(-2).norm(dim=-1) / math.sqrt(2)  # [M-1, K]
-            reach = move + arc_factor * turn * self.radii
-        bad = (world[1:] < 0).any(-1) | (world[:-1] < 0).any(-1) | ((world[1:] + world[:-1]) < reach).any(-1)
+            bad |= ((plane[1:] + plane[:-1]) < move + arc_factor * turn * self.radii).any(-1)
         if selfc.shape[1]:
             a, b = self._pairs
             bad |= (selfc[1:] < 0).any(-1) | (selfc[:-1] < 0).any(-1)
