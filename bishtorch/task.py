@@ -132,7 +132,7 @@ class TaskCfg:
     quality: QualityCfg = field(default_factory=QualityCfg)
     plan: PlanCfg = field(default_factory=lambda: PlanCfg(max_goals=16))
     collision: CollisionCfg = field(default_factory=CollisionCfg)
-    max_grasps: int = 10
+    max_grasps: int = 40
     clear_radius: float | None = None
     clear_robot: bool = True
     robot_clear_margin: float | None = None

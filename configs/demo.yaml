@@ -25,7 +25,7 @@ scene:
   noise:                   # depth noise (NoiseCfg, bishtorch/scene/noise.py); null = noise-free frames
     enabled: true
   scan:
-    poses_per_arc: 4       # the default path's two arcs with 4 poses each: 8 poses (the full path has 16)
+    poses_per_arc: 8       # the default path: two arcs of 8 poses (16; with 8 poses the cup's handle is barely seen)
     ik_starts: 4           # IK from fewer starts than the default 15 (same joints to 1e-5 rad, ~2x faster)
     ik_iters: 80
   grasp:                   # then the grasping task on the scene (DemoGraspCfg, bishtorch/cli/grasp.py): grasp.png

@@ -12,6 +12,6 @@ occupancy:           # the occupancy grid of the recording's depth frames (Occup
   resolution: 0.02   # R_octree
   ray_stride: 4
 task:                # TaskCfg (bishtorch/task.py)
-  max_grasps: 10
+  max_grasps: 40
   candidates:
     num_samples: 60

@@ -24,7 +24,7 @@ occupancy:
   resolution: 0.02        # R_octree
   ray_stride: 4
 task:
-  max_grasps: 10          # candidates tried by the motion planner, in score order
+  max_grasps: 40          # candidates tried by the motion planner, in score order (paper: until one works)
   candidates:
     num_samples: 60
 threads: 1

@@ -6,8 +6,8 @@ renders the held-out object from the virtual views, categorizes and segments it,
 labels, per view), ``cloud.ply`` and ``cloud_predicted.ply`` (points coloured by part) and ``summary.json``.
 
 Then (``scene.enabled``, the default) the scene part: two procedural objects that are not in the bank (other shape
-seeds) are placed on the table and scanned along the default scan path (``configs/scan/default.yaml``, 4 poses per
-arc: 8 poses) by the Astra-S-like camera at half resolution (320 x 240, same field of view), with the depth
+seeds) are placed on the table and scanned along the default scan path (``configs/scan/default.yaml``, 8 poses per
+arc: 16 poses) by the Astra-S-like camera at half resolution (320 x 240, same field of view), with the depth
 noise; the scan is written as an MCAP recording and read back (the input of the rest, as ``bishtorch
 segment-scene`` reads it), TSDF-fused, the table plane removed, the objects clustered, and every cluster
 categorized and segmented by the viewpoint-aware BiSH-PA against the bank of all the dataset's objects (cached,
@@ -192,6 +192,8 @@ def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cf
                                   res, segmenter, cam_r, scan_r.poses, raw, title,
                                   {"segmented_by": "bishtorch demo"})
         sec["write"] = time.perf_counter() - t
+        grasp_result = (_grasp_part(grasp, res, scan_r, cam_r, segmenter, rec.metadata, out, raw)
+                        if grasp is not None and grasp.enabled else None)
     finally:
         raw.unlink(missing_ok=True)
     result = {
@@ -199,14 +201,15 @@ def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cf
         "clusters": clusters, "seconds": sec, "total_seconds": sum(sec.values()), "bank": str(bank_path),
         "recording": str(files["mcap"]), "files": [str(files[k]) for k in ("png", "ply", "mcap")],
     }
-    if grasp is not None and grasp.enabled:
-        result["grasp"] = _grasp_part(grasp, res, scan_r, cam_r, segmenter, rec.metadata, out)
-        result["files"] += result["grasp"]["files"]
+    if grasp_result is not None:
+        result["grasp"] = grasp_result
+        result["files"] += grasp_result["files"]
     return result
 
 
-def _grasp_part(gc, res, scan, cam, segmenter: BishSegmenter, metadata: dict, out: str) -> dict:
-    """The grasping task on the demo scene (``bishtorch grasp``'s steps); a failure is reported, not raised."""
+def _grasp_part(gc, res, scan, cam, segmenter: BishSegmenter, metadata: dict, out: str, recording: Path) -> dict:
+    """The grasping task on the demo scene (``bishtorch grasp``'s steps: ``grasp.png`` and ``grasp.mcap``, the
+    scan ``recording`` with the derived data, the grasp and the path); a failure is reported, not raised."""
     from bishtorch.cli.grasp import grasp_record, plan_scene_grasp, start_configuration, tool_path, write_grasp_files
     from bishtorch.cli.scene import _ground_truth
     from bishtorch.robot.kinematics import Robot
@@ -230,11 +233,12 @@ def _grasp_part(gc, res, scan, cam, segmenter: BishSegmenter, metadata: dict, ou
                                                 task.part, gc.task.hand, gt)
     verdict = (f"planned on cluster {task.target_cluster}" if task.planned else f"failed: {task.cause}")
     t = time.perf_counter()
-    files = write_grasp_files(Path(out), res, segmenter, task, gc.task.hand, xyz, None,
-                              f"demo scene: grasp the {gc.category} by its {task.part_name}: {verdict}")
+    files = write_grasp_files(Path(out), res, segmenter, task, gc.task.hand, xyz, recording,
+                              f"demo scene: grasp the {gc.category} by its {task.part_name}: {verdict}",
+                              {"segmented_by": "bishtorch demo", "task": f"{gc.category}/{task.part_name}"})
     record["seconds"]["write"] = time.perf_counter() - t
     record["seconds"]["total"] = time.perf_counter() - t0
-    record["files"] = [str(files["png"])]
+    record["files"] = [str(files["png"]), str(files["mcap"])]
     return record
 
 

@@ -70,7 +70,7 @@ def _occupancy_default() -> OccupancyCfg:
 
 
 def _task_default() -> TaskCfg:
-    return TaskCfg(max_grasps=10, candidates=CandidateCfg(num_samples=60))
+    return TaskCfg(max_grasps=40, candidates=CandidateCfg(num_samples=60))
 
 
 @dataclass

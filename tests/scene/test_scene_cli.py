@@ -184,7 +184,7 @@ def test_configs_share_the_pipeline():
     assert build(SegmentSceneCfg, scene).pipeline == SceneStagesCfg() == sc.pipeline
     cam = sc.scaled_camera()
     assert (cam.width, cam.height) == (320, 240) and abs(cam.fov_x_deg - sc.camera.fov_x_deg) < 1e-9
-    assert sc.scan.poses_per_arc * len(sc.scan.elevations_deg) == 8
+    assert sc.scan.poses_per_arc * len(sc.scan.elevations_deg) == 16
 
 
 def test_demo_scene_reproduced_from_recording(tmp_path, capsys):
@@ -205,6 +205,12 @@ def test_demo_scene_reproduced_from_recording(tmp_path, capsys):
         assert (out / name).stat().st_size > 0 and str(out / name) in summary["files"]
     assert not list(out.glob(".*"))                                           # no temporary file left
     assert "scene: " in printed and "cluster0" in printed
+    g = sc["grasp"]                                  # the task ran: planned, or a named failure, with its files
+    assert g["status"] in ("planned", "failed") and "grasp: the cup by its handle" in printed
+    for name in ("grasp.png", "grasp.mcap"):
+        assert (out / name).stat().st_size > 0 and str(out / name) in summary["files"]
+    derived = read_recording(out / "grasp.mcap").derived
+    assert {"fused", "clusters", "parts"} <= set(derived) and ("grasp" in derived) == (g["status"] == "planned")
     rec = read_recording(out / "scan.mcap")
     assert len(rec) == 6 and rec.has_ground_truth and len(rec.derived["parts"]) == len(sc["clusters"])
     # segment-scene on the demo's recording: the same clusters and labels, with the bank the demo cached.
