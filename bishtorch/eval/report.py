@@ -861,7 +861,11 @@ def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
           f"{', '.join(s['levels'])} % of the scan path with the viewpoint-aware filter on and off; parts {parts}; "
           f"bank: {'; '.join(s.get('bank_source', []))}. A task succeeds when the closing region of the chosen "
           f"grasp holds ground-truth points of the part on an object of the category (the paper's criterion); "
-          f"a failure counts under its first cause. From `{_rel(str(path))}`.")
+          f"a failure counts under its first cause. From `{_rel(str(path))}`."
+          + ("" if "setup" not in s else
+             f" Camera {s['setup']['camera']} px, {s['setup']['scan_poses']} scan poses, R_octree "
+             f"{100 * s['setup']['r_octree_m']:g} cm, up to {s['setup']['max_grasps']} candidates tried in score "
+             "order (each also turned half a turn about its approach)."))
     rows = [[setting, *(str(s["successes"][key][lv]) for lv in s["levels"])]
             for key, setting in rt.SETTINGS if key in s["successes"]]
     doc.table([f"successes (of {s['trials']})", *(f"{lv} %" for lv in s["levels"])], rows)

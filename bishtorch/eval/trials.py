@@ -303,6 +303,9 @@ def run_trials(cfg: TrialsCfg) -> dict:
         write_json(_trial_file(out, s.index), run_trial(s, cfg, path, robot))
     summary = summarize(out, [s.index for s in specs], key)
     summary["cfg_key"], summary["ran"], summary["skipped"] = key, len(todo), len(specs) - len(todo)
+    summary["setup"] = {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
+                        "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
+                        "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps}
     write_json(out / "summary.json", summary)
     return summary
 

@@ -52,13 +52,14 @@ def test_report_has_the_trials_section(tmp_path):
     from tests.eval import make_run
 
     make_run(tmp_path / "runs", "pi1")
-    s = _summary()
+    s = {**_summary(), "setup": {"camera": "640 x 480", "scan_poses": 16, "r_octree_m": 0.02, "max_grasps": 40}}
     path = tmp_path / "trials" / "summary.json"
     path.parent.mkdir()
     path.write_text(json.dumps(s))
     files = write_report([tmp_path / "runs"], tmp_path / "report", log=None, trials=path)
     md = (tmp_path / "report" / "report.md").read_text()
     assert "## Grasping trials (Fig. 11, Fig. 12, Table IV)" in md
+    assert "Camera 640 x 480 px, 16 scan poses, R_octree 2 cm, up to 40 candidates" in md
     assert "| filter on | 1 | 2 | 3 | 4 |" in md and "| filter off | 0 | 1 | 2 | 3 |" in md
     assert "| Object cluster extraction | 0.50 ± 0.10 | 8.35 ± 1.34 |" in md       # ours beside Table IV
     assert {"trials_fig11.png", "trials_fig12.png"} <= {f.name for f in files}

@@ -53,6 +53,9 @@ def test_two_tiny_trials_and_resume(tmp_path):
             assert s["successes"][setting][lv] + n_fail == 2
     assert set(s["times"]) == set(PHASES) and s["times"]["cluster_extraction"]["n"] == 4
     assert (tmp_path / "summary.json").is_file()
+    assert s["setup"] == {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
+                          "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
+                          "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps}
     # resume: nothing is rerun, the files are untouched, the summary is the same
     stamps = [f.stat().st_mtime_ns for f in files]
     s2 = run_trials(cfg)
