@@ -322,7 +322,7 @@ class CollisionModel:
     """
 
     def __init__(self, robot: Robot, field: DistanceField, cfg: CollisionCfg = CollisionCfg(),
-                 spheres: LinkSpheres | None = None, plane: Tensor | None = None, plane_xy=None):
+                 spheres: LinkSpheres | None = None, plane: Tensor | None = None, plane_xy: tuple | None = None):
         self.robot, self.field, self.cfg = robot, field, cfg
         spheres = spheres or fit_link_spheres(robot.urdf_text)
         dt, dev = robot.dtype, robot.device
@@ -331,12 +331,13 @@ class CollisionModel:
         self.centers = spheres.centers.to(dtype=dt, device=dev)
         self.radii = spheres.radii.to(dtype=dt, device=dev)
         self.plane = None if plane is None else torch.as_tensor(plane).to(dtype=dt, device=dev).flatten()
+        self.plane_xy = None
         if self.plane is not None:
             if self.plane.numel() != 4 or spheres.axes is None:
                 raise ValueError("plane must be [4] (a, b, c, d) and the spheres must carry their cells")
             self.plane = self.plane / self.plane[:3].norm()
-            self.plane_xy = None if plane_xy is None else tuple(
-                torch.as_tensor(v).to(dtype=dt, device=dev).flatten()[:2] for v in plane_xy)
+            if plane_xy is not None:
+                self.plane_xy = tuple(torch.as_tensor(v).to(dtype=dt, device=dev).flatten()[:2] for v in plane_xy)
             self.cell_axes, self.cell_half, self.cell_disk, self.cell_ball = (
                 t.to(dtype=dt, device=dev) for t in (spheres.axes, spheres.half, spheres.disk, spheres.ball))
         self.voxel_radius = (math.sqrt(3) / 2 * field.resolution) if cfg.voxel_radius is None else cfg.voxel_radius

@@ -279,6 +279,11 @@ class TestTablePlane:
         below = self._model(robot64, [0.0, 0.0, 1.0, -2e-3 - lowest])  # 2 mm into the table
         assert bool(below.in_collision(q[None])[0])
 
+    def test_bad_plane(self, robot64):
+        with pytest.raises(ValueError, match="plane must be"):
+            self._model(robot64, [0.0, 0.0, 1.0])
+        assert CollisionModel(robot64, self.EMPTY).plane_xy is None
+
     def test_rectangle(self, robot64):
         """The base stands below the table's plane but beside the table: free only with the rectangle."""
         q = torch.tensor([Q_SCAN_END], dtype=torch.float64)
