@@ -9,9 +9,12 @@ plane + clusters, BiSH-PA per cluster), the occupancy grid of the scan, the robo
    candidates on the part, collision-checked against every surfel, ranked by the analytic score);
 3. converts them to the robot's ``grasp_frame`` (:func:`bishtorch.grasp.to_gripper_frame`) and tries at most
    ``TaskCfg.max_grasps`` of them in decreasing score order with IK + motion planning
-   (:func:`bishtorch.plan.plan_grasp`) from the last scan configuration; the first feasible one is chosen.
+   (:func:`bishtorch.plan.plan_grasp`) from the last scan configuration, each as it is and turned half a turn
+   about its approach axis (the parallel gripper is symmetric under that turn, which moves the wrist camera to
+   the other side); the first feasible one is chosen.
 
-Collision world (:func:`collision_world`): the occupancy grid's occupied **and unknown** voxels are obstacles
+Collision world (:func:`collision_world`): the fitted table plane, tested exactly against the links' cells, stands
+for the table layer of the grid; the occupancy grid's other occupied **and unknown** voxels are obstacles
 (the paper's MoveIt setup), minus the voxels closer than ``2 R_octree`` to a point of the target object (so the
 grasp is not a collision with the object itself) and minus the volume the robot itself swept along the scan path
 (its collision spheres at the scan configurations and between them, padded so that the scan configurations
