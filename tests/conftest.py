@@ -27,6 +27,17 @@ def device(request):
     return torch.device(name)
 
 
+def one_torch_thread():
+    """Generator of a fixture that runs its tests with one torch thread and restores the count afterwards: for
+    test modules of many small tensor ops, where two threads on a shared 2-core CPU mostly wait on each other
+    (results do not depend on it). Use as ``_one_thread = pytest.fixture(autouse=True, scope="module")(
+    one_torch_thread)``."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(autouse=True)
 def _seed():
     torch.manual_seed(0)

@@ -47,23 +47,16 @@ def describe(cfg: EvalCfg, dataset) -> dict:
 
 def run(cfg: EvalCfg, config: dict, run_dir: Path) -> dict:
     """Run (or resume) one evaluation job into ``run_dir``; returns the summary."""
-    import torch
 
     from bishtorch.data.dataset import ObjectDataset
-    from bishtorch.device import resolve_device
+    from bishtorch.device import resolve_device, set_cpu_threads
     from bishtorch.eval.protocol import RUN_FORMAT, run_cross_validation
     from bishtorch.eval.summary import write_summary
     from bishtorch.pipeline.segmenter import SegmenterCfg
     from bishtorch.provenance import metadata, read_json, write_json
 
     if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-        try:
-            import numba
-
-            numba.set_num_threads(min(cfg.threads, numba.config.NUMBA_NUM_THREADS))
-        except ImportError:
-            pass
+        set_cpu_threads(cfg.threads)
     device = resolve_device(cfg.device)
     run_json = run_dir / "run.json"
     if run_json.is_file():

@@ -29,10 +29,7 @@ plus ``part``, ``occupancy``, ``task``).
 import dataclasses
 import io
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,21 +41,23 @@ from bishtorch.cli.scene import (
     SceneRun,
     SegmentSceneCfg,
     _ground_truth,
+    bank_segmenter,
     cluster_records,
     fuse_and_cluster,
     part_clouds,
+    publish_staged,
+    read_scan,
     recording_args,
     scene_colors,
     segment_scan,
-    segmenter_for,
 )
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.grasp import CandidateCfg, HandCfg
 from bishtorch.pipeline.bank import BankMismatchError
-from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
+from bishtorch.pipeline.segmenter import BishSegmenter
 from bishtorch.scene.occupancy import OccupancyCfg, build_occupancy
 from bishtorch.scene.pipeline import Scan, SceneError
-from bishtorch.scene.recording import RecordingError, append_derived, read_recording, recording_to_scan
+from bishtorch.scene.recording import RecordingError, append_derived
 from bishtorch.task import TaskCfg, TaskError, TaskResult, evaluate_grasp, grasp_task, part_index
 
 __all__ = ["GraspCfg", "DemoGraspCfg", "start_configuration", "plan_scene_grasp", "grasp_boxes", "tool_path",
@@ -271,9 +270,7 @@ def write_grasp_files(out: Path, run_: SceneRun, segmenter: BishSegmenter, res: 
                       path_xyz: np.ndarray | None, recording: Path | None, title: str,
                       mcap_metadata: dict | None = None) -> dict[str, Path]:
     """``grasp.png`` and (with ``recording``) ``grasp.mcap`` into ``out``, all or none (staged, then renamed)."""
-    out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
-    try:
+    def write(stage: Path) -> dict[str, Path]:
         staged = {"png": grasp_picture(stage / "grasp.png", run_, res, hand, path_xyz, title)}
         if recording is not None:
             derived = {"fused": run_.surfels, "clusters": run_.segmentation, "parts": part_clouds(run_, segmenter)}
@@ -281,13 +278,9 @@ def write_grasp_files(out: Path, run_: SceneRun, segmenter: BishSegmenter, res: 
                 derived["grasp"] = {"pose": res.grasp, "boxes": grasp_boxes(res.grasp, hand), "path": path_xyz,
                                     "trajectory": res.trajectory}
             staged["mcap"] = append_derived(recording, stage / "grasp.mcap", derived, metadata=mcap_metadata)
-        final = {}
-        for k, p in staged.items():
-            final[k] = out / p.name
-            os.replace(p, final[k])
-        return final
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        return staged
+
+    return publish_staged(out, write)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -316,19 +309,10 @@ def run(cfg: GraspCfg) -> dict:
     path = Path(cfg.recording)
     out = Path(cfg.out) if cfg.out else Path("outputs") / "grasp" / path.stem
     device = resolve_device(cfg.device)
-    t = time.perf_counter()
-    rec = read_recording(path, pose_tolerance_ns=cfg.pose_tolerance_ns)
-    scan, cam = recording_to_scan(rec, joint_tolerance_ns=cfg.pose_tolerance_ns)
-    q_scan = start_configuration(scan, str(path))
-    sec["read"] = time.perf_counter() - t
+    rec, scan, cam = read_scan(cfg, sec)
+    q_scan = start_configuration(scan, str(path))      # the recording's errors before the bank's work
     fused = fuse_and_cluster(scan, cam, cfg.pipeline)
-    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
-    t = time.perf_counter()
-    segmenter, bank_info = segmenter_for(cfg.data, seg_cfg, device, cfg.bank_cache, cfg.progress)
-    sec["bank"] = time.perf_counter() - t
-    if cfg.category not in segmenter.bank.categories:
-        raise ConfigError(f"category={cfg.category!r} is not a category of the bank; it has: "
-                          f"{', '.join(segmenter.bank.categories)}")
+    segmenter, bank_info = bank_segmenter(cfg, device, sec)
     part_index(cfg.category, cfg.part, {c: tuple(n) for c, n in segmenter.bank.label_names.items()})
     res_scene = segment_scan(scan, cam, segmenter, cfg.pipeline, fused)
     sec.update(res_scene.seconds)

@@ -70,15 +70,9 @@ def run(cfg: RDBuildCfg) -> dict:
 
     rd = cfg.rd_cfg()
     if cfg.threads:
-        import torch
+        from bishtorch.device import set_cpu_threads
 
-        torch.set_num_threads(cfg.threads)
-        try:
-            import numba
-
-            numba.set_num_threads(min(cfg.threads, numba.config.NUMBA_NUM_THREADS))
-        except ImportError:
-            pass
+        set_cpu_threads(cfg.threads)
     return build_rd_dataset(cfg.out, rd, progress=cfg.progress)
 
 
@@ -86,18 +80,11 @@ def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--help", "--usage"):
         print(USAGE)
         return 0
-    from bishtorch.cli.hydra_compose import compose
+    from bishtorch.cli.hydra_compose import compose_or_report
     from bishtorch.scene.rd_dataset import RD_SIM_NAME, summary
 
-    try:
-        cfg = build(RDBuildCfg, compose("rd_build", argv))
-    except ConfigError as e:
-        print(f"bishtorch rd-build: {e}", file=sys.stderr)
-        return 2
-    except Exception as e:  # noqa: BLE001 - Hydra's override errors: print them, exit 2
-        if type(e).__module__.split(".")[0] not in ("hydra", "omegaconf"):
-            raise
-        print(f"bishtorch rd-build: {e}", file=sys.stderr)
+    cfg = compose_or_report("bishtorch rd-build", "rd_build", argv, lambda d: build(RDBuildCfg, d))
+    if cfg is None:
         return 2
     t0 = time.perf_counter()
     try:

@@ -60,7 +60,7 @@ from bishtorch.structures import SurfelCloud
 
 __all__ = ["SceneStagesCfg", "SegmentSceneCfg", "DemoSceneCfg", "SceneRun", "bank_cache_path", "segmenter_for",
            "build_bank", "bank_without", "fuse_and_cluster", "segment_scan", "cluster_records", "write_scene_files",
-           "run", "main"]
+           "publish_staged", "read_scan", "bank_segmenter", "run", "main"]
 
 GREY = np.array([175, 175, 175], np.uint8)        # points outside every cluster
 DARK = np.array([60, 60, 60], np.uint8)           # cluster points without a part label ("white" votes)
@@ -450,11 +450,9 @@ def write_scene_files(out: Path, names: dict[str, str], run_: SceneRun, segmente
     ``mcap``). Returns the paths by kind."""
     from bishtorch.io.clouds import write_point_cloud
 
-    out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
-    try:
+    def write(stage: Path) -> dict[str, Path]:
         m = run_.surfels
-        staged = {
+        return {
             "png": scene_picture(stage / names["png"], run_, segmenter, cam, poses, title),
             "ply": write_point_cloud(stage / names["ply"], m.points.double().numpy(), scene_colors(run_),
                                      m.normals.double().numpy()),
@@ -462,6 +460,17 @@ def write_scene_files(out: Path, names: dict[str, str], run_: SceneRun, segmente
                                    {"fused": m, "clusters": run_.segmentation, "parts": part_clouds(run_, segmenter)},
                                    metadata=mcap_metadata),
         }
+
+    return publish_staged(out, write)
+
+
+def publish_staged(out: Path, write) -> dict[str, Path]:
+    """All or none: ``write(stage)`` writes files into a temporary folder of ``out`` and returns their paths by
+    kind; they are then renamed into ``out`` (the folder is removed either way). Returns the final paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".staging-", dir=out))
+    try:
+        staged = write(stage)
         final = {}
         for k, p in staged.items():
             final[k] = out / p.name
@@ -474,6 +483,31 @@ def write_scene_files(out: Path, names: dict[str, str], run_: SceneRun, segmente
 # ----------------------------------------------------------------------------------------------------------------
 # The command
 # ----------------------------------------------------------------------------------------------------------------
+
+def read_scan(cfg: SegmentSceneCfg, sec: dict[str, float]):
+    """Read and validate ``cfg.recording`` -> ``(recording, Scan, camera)``; its time goes to ``sec["read"]``."""
+    t = time.perf_counter()
+    rec = read_recording(Path(cfg.recording), pose_tolerance_ns=cfg.pose_tolerance_ns)
+    scan, cam = recording_to_scan(rec, joint_tolerance_ns=cfg.pose_tolerance_ns)
+    sec["read"] = time.perf_counter() - t
+    return rec, scan, cam
+
+
+def bank_segmenter(cfg: SegmentSceneCfg, device, sec: dict[str, float]) -> tuple[BishSegmenter, dict]:
+    """The segmenter of ``cfg``'s bank (loaded or built, :func:`segmenter_for`; time in ``sec["bank"]``).
+
+    Raises:
+        ConfigError: ``cfg.category`` is set and not a category of the bank.
+    """
+    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
+    t = time.perf_counter()
+    segmenter, bank_info = segmenter_for(cfg.data, seg_cfg, device, cfg.bank_cache, cfg.progress)
+    sec["bank"] = time.perf_counter() - t
+    if cfg.category is not None and cfg.category not in segmenter.bank.categories:
+        raise ConfigError(f"category={cfg.category!r} is not a category of the bank; it has: "
+                          f"{', '.join(segmenter.bank.categories)}")
+    return segmenter, bank_info
+
 
 def run(cfg: SegmentSceneCfg) -> dict:
     """Run ``segment-scene`` with typed settings; returns what is written to ``result.json``.
@@ -491,18 +525,9 @@ def run(cfg: SegmentSceneCfg) -> dict:
     path = Path(cfg.recording)
     out = Path(cfg.out) if cfg.out else Path("outputs") / "segment-scene" / path.stem
     device = resolve_device(cfg.device)
-    t = time.perf_counter()
-    rec = read_recording(path, pose_tolerance_ns=cfg.pose_tolerance_ns)
-    scan, cam = recording_to_scan(rec, joint_tolerance_ns=cfg.pose_tolerance_ns)
-    sec["read"] = time.perf_counter() - t
+    rec, scan, cam = read_scan(cfg, sec)
     fused = fuse_and_cluster(scan, cam, cfg.pipeline)          # the recording's errors before the bank's work
-    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
-    t = time.perf_counter()
-    segmenter, bank_info = segmenter_for(cfg.data, seg_cfg, device, cfg.bank_cache, cfg.progress)
-    sec["bank"] = time.perf_counter() - t
-    if cfg.category is not None and cfg.category not in segmenter.bank.categories:
-        raise ConfigError(f"category={cfg.category!r} is not a category of the bank; it has: "
-                          f"{', '.join(segmenter.bank.categories)}")
+    segmenter, bank_info = bank_segmenter(cfg, device, sec)
     res = segment_scan(scan, cam, segmenter, cfg.pipeline, fused)
     sec.update(res.seconds)
     clusters = cluster_records(res, segmenter, _ground_truth(rec.metadata) if rec.has_ground_truth else None)

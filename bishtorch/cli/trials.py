@@ -7,7 +7,6 @@ skipped on a rerun) and ``<out>/summary.json``; prints the successes per level (
 (Fig. 12) and the phase times (Table IV).
 """
 
-import sys
 from dataclasses import replace
 
 from bishtorch.config.convert import ConfigError, build
@@ -62,17 +61,10 @@ def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--help", "--usage"):
         print(USAGE)
         return 0
-    from bishtorch.cli.hydra_compose import compose
+    from bishtorch.cli.hydra_compose import compose_or_report
 
-    try:
-        cfg = make_cfg(compose("trials", argv))
-    except ConfigError as e:
-        print(f"bishtorch trials: {e}", file=sys.stderr)
-        return 2
-    except Exception as e:  # noqa: BLE001 - Hydra's override errors: print them, exit 2
-        if type(e).__module__.split(".")[0] not in ("hydra", "omegaconf"):
-            raise
-        print(f"bishtorch trials: {e}", file=sys.stderr)
+    cfg = compose_or_report("bishtorch trials", "trials", argv, make_cfg)
+    if cfg is None:
         return 2
     from bishtorch.eval.trials import run_trials
 

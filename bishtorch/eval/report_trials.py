@@ -66,12 +66,7 @@ def plot_fig11(summary, out: str | Path, paper: dict | None = None) -> Path:
     ax.set_ylim(0, max(1, s["trials"]))
     ax.set_title("Successful grasps vs scan completeness (Fig. 11)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def plot_fig12(summary, out: str | Path, paper: dict | None = None) -> Path:
@@ -103,6 +98,13 @@ def plot_fig12(summary, out: str | Path, paper: dict | None = None) -> Path:
                 ax.set_ylabel("failed trials")
     axes[0][1].legend(fontsize=8)
     fig.suptitle("Grasping failures by cause (Fig. 12)")
+    return _save(fig, out)
+
+
+def _save(fig, out: str | Path) -> Path:
+    """Lay out, write ``out`` (PNG, 120 dpi, parent folders made) and close ``fig``."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -418,31 +418,29 @@ class CollisionModel:
         return world.reshape(q.shape[:-1])
 
     @torch.no_grad()
-    def _exact(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """``q [N, 6]`` -> ``(field clearance [N, K], plane clearance [N, K] (+inf without a plane), self [N, Q],
-        centres [N, K, 3], link rotations [N, K, 3, 3])`` with the field's lower bound, chunked by ``cfg.chunk``
-        configurations."""
+    def _exact(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor | None]:
+        """``q [N, 6]`` -> ``(field clearance [N, K], self [N, Q], centres [N, K, 3], plane clearance [N, K],
+        link rotations [N, K, 3, 3])`` with the field's lower bound, chunked by ``cfg.chunk`` configurations; the
+        last two are ``None`` without a plane."""
         flat = q.reshape(-1, 6).to(dtype=self.robot.dtype, device=self.robot.device)
-        parts = []
+        K, planar = len(self.links), self.plane is not None
+        parts = [] if flat.shape[0] else [(
+            flat.new_zeros(0, K), flat.new_zeros(0, self._pairs.shape[1] if self.cfg.self_collision else 0),
+            flat.new_zeros(0, K, 3), flat.new_zeros(0, K), flat.new_zeros(0, K, 3, 3))[:5 if planar else 3]]
         for s in range(0, flat.shape[0], self.cfg.chunk):
             T = self._poses(flat[s:s + self.cfg.chunk])
             c = self._centers(T)
             selfc = self._self_clearance(c) if self.cfg.self_collision else c.new_zeros(c.shape[0], 0)
             field_, plane = self._world_parts(T, c, exact=True)
-            parts.append((field_, torch.full_like(field_, math.inf) if plane is None else plane, selfc, c,
-                          T[..., :3, :3]))
-        if not parts:
-            K = len(self.links)
-            z = flat.new_zeros(0, K)
-            return (z, z.clone(), flat.new_zeros(0, self._pairs.shape[1]), flat.new_zeros(0, K, 3),
-                    flat.new_zeros(0, K, 3, 3))
-        return tuple(torch.cat(t) for t in zip(*parts, strict=True))
+            parts.append((field_, selfc, c, plane, T[..., :3, :3]) if planar else (field_, selfc, c))
+        out = tuple(torch.cat(t) for t in zip(*parts, strict=True))
+        return out if planar else (*out, None, None)
 
     def exact_clearance(self, q: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``q [N, 6]`` -> ``(world [N, K], self [N, Q], centres [N, K, 3])`` with the field's lower bound (the
         validator's quantities), chunked by ``cfg.chunk`` configurations."""
-        field_, plane, selfc, c, _ = self._exact(q)
-        return torch.minimum(field_, plane), selfc, c
+        field_, selfc, c, plane, _ = self._exact(q)
+        return (field_ if plane is None else torch.minimum(field_, plane)), selfc, c
 
     @torch.no_grad()
     def in_collision(self, q: Tensor) -> Tensor:
@@ -464,11 +462,11 @@ class CollisionModel:
         is ``arc_factor`` times these chords (for joint steps of about a degree the arc exceeds the chord by
         ~1e-4 relative). Self pairs use ``L_a + L_b`` of the centres. Endpoints themselves must be free.
         """
-        field_, plane, selfc, c, R = self._exact(q)
-        world = torch.minimum(field_, plane)
+        field_, selfc, c, plane, R = self._exact(q)
+        world = field_ if plane is None else torch.minimum(field_, plane)
         move = arc_factor * (c[1:] - c[:-1]).norm(dim=-1)  # [M-1, K]
         bad = (world[1:] < 0).any(-1) | (world[:-1] < 0).any(-1) | ((field_[1:] + field_[:-1]) < move).any(-1)
-        if self.plane is not None:
+        if plane is not None:
             turn = (R[1:] - R[:-1]).flatten(-2).norm(dim=-1) / math.sqrt(2)  # [M-1, K]
             bad |= ((plane[1:] + plane[:-1]) < move + arc_factor * turn * self.radii).any(-1)
         if selfc.shape[1]:

@@ -23,14 +23,9 @@ from baselines.pointnet.model import (
 )
 from baselines.pointnet.trainer import TrainCfg, _restricted_argmax, bn_momentum_at, lr_at
 from tests.baselines import ToyDataset
+from tests.conftest import one_torch_thread
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)  # the CI box is shared: one thread is faster than two contended ones
-    yield
-    torch.set_num_threads(n)
+_one_thread = pytest.fixture(autouse=True)(one_torch_thread)
 
 
 class TestShapes:

@@ -13,16 +13,12 @@ from baselines.pointnet.model import PointNetCfg, PointNetSeg
 from baselines.pointnet.trainer import Predictions, TrainCfg, Trainer, fold_metrics
 from baselines.pointnet.transfer import TransferCfg, load_modelnet40, load_trunk, pretrain
 from tests.baselines import ToyDataset
+from tests.conftest import one_torch_thread
 
 TINY = PointNetCfg(width=0.125)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)  # the CI box is shared: one thread is faster than two contended ones
-    yield
-    torch.set_num_threads(n)
+_one_thread = pytest.fixture(autouse=True)(one_torch_thread)
 
 
 @pytest.fixture(scope="module")

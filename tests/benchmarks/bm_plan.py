@@ -28,7 +28,7 @@ from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.rrt import RRTCfg, rrt_connect
 from bishtorch.plan.trajopt import PlanCfg, TrajOptCfg, approach_poses, optimize_trajectories, plan_grasp
 from bishtorch.robot.kinematics import Robot
-from tests.benchmarks.common import time_fn, write_result
+from tests.benchmarks.common import cpu_only_args, time_fn, write_result
 from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose
 
 OBJECT = ((0.92, -0.22, 0.0), (0.98, -0.18, 0.10))
@@ -103,14 +103,7 @@ def run(repeats: int = 3, threads=(1, None)) -> dict:
 
 
 def main(argv=None):
-    import argparse
-
-    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    args.add_argument("--device", default="cpu", help="CPU only (the planner's collision world is built on the CPU)")
-    args.add_argument("--repeats", type=int, default=3)
-    a = args.parse_args(argv)
-    if a.device != "cpu":
-        args.error(f"--device {a.device}: this benchmark runs on the CPU only")
+    a = cpu_only_args(argv, __doc__, "the planner's collision world is built on the CPU")
     payload = run(a.repeats)
     path = write_result("plan", payload)
     for row in payload["runs"]:

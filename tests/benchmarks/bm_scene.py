@@ -27,7 +27,7 @@ from bishtorch.scene.pipeline import ScenePipelineCfg, extract_objects, fuse_sca
 from bishtorch.scene.scan_path import load_scan_cfg, make_scan_path
 from bishtorch.scene.tabletop import make_scene
 from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
-from tests.benchmarks.common import time_fn, write_result
+from tests.benchmarks.common import cpu_only_args, time_fn, write_result
 
 
 def _ms(t: dict) -> dict:
@@ -86,12 +86,7 @@ def run(repeats: int = 3) -> dict:
 
 
 def main(argv=None):
-    import argparse
-
-    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    args.add_argument("--device", default="cpu", help="CPU only (the scene simulation runs in Open3D on the CPU)")
-    args.add_argument("--repeats", type=int, default=3)
-    ns = args.parse_args(argv)
+    ns = cpu_only_args(argv, __doc__, "the scene simulation runs in Open3D on the CPU")
     res = run(ns.repeats)
     path = write_result("scene", {"cpu": res})
     print(f"IK {res['ik_s']:.1f} s (not timed against a target), map {res['map_surfels']} surfels")

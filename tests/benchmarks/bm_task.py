@@ -15,7 +15,7 @@ import torch
 
 from bishtorch.robot import Robot
 from bishtorch.task import grasp_task
-from tests.benchmarks.common import time_fn, write_result
+from tests.benchmarks.common import cpu_only_args, time_fn, write_result
 from tests.task.scenes import TASK_CFG, build
 
 
@@ -49,14 +49,7 @@ def run(repeats: int = 3, threads=(1, None)) -> dict:
 
 
 def main(argv=None):
-    import argparse
-
-    args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    args.add_argument("--device", default="cpu", help="CPU only (the planner's collision world is built on the CPU)")
-    args.add_argument("--repeats", type=int, default=3)
-    a = args.parse_args(argv)
-    if a.device != "cpu":
-        args.error(f"--device {a.device}: this benchmark runs on the CPU only")
+    a = cpu_only_args(argv, __doc__, "the planner's collision world is built on the CPU")
     payload = run(a.repeats)
     path = write_result("task", payload)
     for row in payload["runs"]:

@@ -39,3 +39,19 @@ def time_fn(fn: Callable[[], object], *, device=None, warmup: int = 1, repeats: 
 def write_result(name: str, payload: dict, device="cpu", results_dir: Path | None = None) -> Path:
     """Write ``{"meta": ..., "results": payload}`` atomically to ``<results_dir>/<name>.json``."""
     return write_json(Path(results_dir or RESULTS_DIR) / f"{name}.json", {"meta": metadata(device), "results": payload})
+
+
+def cpu_only_args(argv, doc: str, why: str, repeats: int = 3):
+    """``--device`` and ``--repeats`` of a CPU-only benchmark: another device is noted on stderr and the benchmark
+    runs on the CPU (its JSON says ``cpu``), so that ``bishtorch bench --device cuda`` goes on to the others."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--device", default="cpu", help=f"CPU only ({why})")
+    parser.add_argument("--repeats", type=int, default=repeats)
+    args = parser.parse_args(argv)
+    if args.device != "cpu":
+        print(f"--device {args.device}: this benchmark runs on the CPU only ({why}); measuring on cpu",
+              file=sys.stderr)
+    return args

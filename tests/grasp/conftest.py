@@ -2,12 +2,7 @@
 two threads spends more time waiting than computing (about 5x slower here). Restored afterwards."""
 
 import pytest
-import torch
 
+from tests.conftest import one_torch_thread
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+_one_thread = pytest.fixture(autouse=True, scope="module")(one_torch_thread)

@@ -12,15 +12,9 @@ import torch
 from bishtorch._reference.rasterize import rasterize_surfels_naive
 from bishtorch.ops.rasterize import label_images, rasterize_surfels, silhouettes
 from bishtorch.pipeline.views import ViewsCfg, camera_poses, invert_rigid, view_rotations
+from tests.conftest import one_torch_thread
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Small problems: intra-op threads only add overhead (much more on a shared CPU)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+_one_thread = pytest.fixture(autouse=True, scope="module")(one_torch_thread)  # small problems
 
 
 def random_surfels(B=2, N=150, lengths=None, scale=0.07, seed=0, dtype=torch.float32):

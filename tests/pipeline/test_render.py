@@ -8,6 +8,7 @@ import torch
 from bishtorch.pipeline.render import RenderCfg, label_images, render_views, silhouettes
 from bishtorch.pipeline.views import ViewsCfg, invert_rigid
 from bishtorch.structures import CloudBatch, SurfelCloud
+from tests.conftest import one_torch_thread
 
 
 def blob_cloud(n=3000, seed=0, semi_axes=(0.10, 0.07, 0.05), radius=0.01, noise=0.03, quantum=None,
@@ -30,13 +31,7 @@ def blob_cloud(n=3000, seed=0, semi_axes=(0.10, 0.07, 0.05), radius=0.01, noise=
                        ("left", "middle", "right"))
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """These renders are small: intra-op threads only add overhead (much more on a shared CPU)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+_one_thread = pytest.fixture(autouse=True, scope="module")(one_torch_thread)
 
 
 FEW_VIEWS = ViewsCfg(kind="fibonacci", num_views=10)
