@@ -10,6 +10,7 @@ folds: 4             # k-fold cross-validation (paper: 4)
 repetitions: 10      # repetitions with fold seeds seed .. seed+9 (paper: 10)
 seed: 0
 out_dir: outputs/train
+workers: 1          # (fold, task) trainings at once, one process and one torch thread each (GPU: several share it)
 
 transfer:            # PointNet-TL; source=none -> plain PointNet
   source: none       # none | modelnet40 | procedural | psb

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.distributed as dist
+from tqdm.auto import tqdm
 
 from baselines.pointnet.config import TrainRunCfg
 from baselines.pointnet.data import ObjectCloudSource
@@ -38,6 +39,7 @@ from baselines.pointnet.trainer import (
     _seed_of,
     fold_metrics,
     resolve_train_device,
+    settings_key,
 )
 from baselines.pointnet.transfer import build_source, load_trunk, pretrain
 from bishtorch.config.convert import to_dict
@@ -127,21 +129,11 @@ def _versions() -> dict:
 
 def _fold_key(cfg: TrainRunCfg, fold, tasks, pre_names: dict) -> str:
     """What a finished fold's metrics depend on (a changed setting re-runs the fold)."""
-    skip = {
-        "progress",
-        "device",
-        "num_workers",
-        "plot",
-        "plot_every",
-        "checkpoint_dir",
-        "eval_batch_size",
-        "amp",
-    }
-    tr = {k: v for k, v in dataclasses.asdict(cfg.trainer).items() if k not in skip}
+    key = settings_key(cfg.trainer, cfg.model)  # RESULT_NEUTRAL fields left out
     blob = json.dumps(
         {
-            "trainer": tr,
-            "model": dataclasses.asdict(cfg.model),
+            "trainer": key["cfg"],
+            "model": key["model"],
             "tasks": tasks,
             "transfer": dataclasses.asdict(cfg.transfer),
             "pre": pre_names,
@@ -214,24 +206,119 @@ def _cloud_records(dataset, space, test, cls: Predictions | None, seg: Predictio
     return out
 
 
-def run(cfg: TrainRunCfg) -> dict:
-    """Run every repetition and fold (skipping finished folds); returns the results written to
-    ``results.json``."""
-    distributed = dist.is_available() and dist.is_initialized()
-    rank = dist.get_rank() if distributed else 0
-    out = Path(cfg.out_dir)
-    tasks = ["cls", "seg"] if cfg.trainer.task == "both" else [cfg.trainer.task]
-    dataset = ObjectDataset.from_cfg(cfg.data, progress=cfg.trainer.progress and rank == 0)
-    source = ObjectCloudSource(dataset, name=f"{cfg.data.source}:{','.join(dataset.categories)}")
-    space = source.space
+def _tasks(cfg: TrainRunCfg) -> list[str]:
+    return ["cls", "seg"] if cfg.trainer.task == "both" else [cfg.trainer.task]
 
+
+def _load_data(cfg: TrainRunCfg, progress: bool = False):
+    """The evaluated objects and their cloud source."""
+    dataset = ObjectDataset.from_cfg(cfg.data, progress=progress)
+    return dataset, ObjectCloudSource(dataset, name=f"{cfg.data.source}:{','.join(dataset.categories)}")
+
+
+def _pretrained(cfg: TrainRunCfg, dataset, tasks: list[str]) -> tuple[dict, dict]:
+    """PointNet-TL: pre-train (or reload the finished pre-training) per task; ``(inits, source names)``."""
     inits, pre_names = {}, {}
     if cfg.transfer.source != "none":
         pre_src = build_source(cfg.transfer, cfg.data, list(dataset.categories))
         for t in tasks:
-            state = pretrain(pre_src, cfg.transfer, cfg.trainer, cfg.model, t, out / "pretrain" / t)
+            state = pretrain(pre_src, cfg.transfer, cfg.trainer, cfg.model, t, Path(cfg.out_dir) / "pretrain" / t)
             inits[t] = functools.partial(load_trunk, state=state, reinit=cfg.transfer.reinit)
             pre_names[t] = pre_src.name
+    return inits, pre_names
+
+
+def _fold_trainer(cfg: TrainRunCfg, source, fold, r: int, k: int, task: str, inits: dict, pre_names: dict):
+    """The trainer of ``task`` on fold ``k`` of repetition ``r`` (checkpoints in ``rep<r>/fold<k>/<task>``)."""
+    tcfg = dataclasses.replace(
+        cfg.trainer,
+        task=task,
+        seed=_seed_of(cfg.trainer.seed, cfg.seed, r, k),
+        checkpoint_dir=str(Path(cfg.out_dir) / f"rep{r:02d}" / f"fold{k}" / task),
+    )
+    return Trainer(source, fold, tcfg, cfg.model, task=task, init=inits.get(task), init_tag=pre_names.get(task, ""))
+
+
+def _done_fold(fdir: Path, key: str) -> dict | None:
+    """A finished fold's ``metrics.json`` entry when its key matches and its predictions exist."""
+    mfile = fdir / "metrics.json"
+    done = json.loads(mfile.read_text()) if mfile.is_file() else None
+    if done is not None and done.get("key") == key and (fdir / "predictions.npz").is_file():
+        return done
+    return None
+
+
+def _worker_cfg(cfg: TrainRunCfg) -> TrainRunCfg:
+    return dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, progress=False), workers=1)
+
+
+def _pretrain_job(cfg: TrainRunCfg, task: str) -> None:
+    """Worker process: the pre-training of one task."""
+    torch.set_num_threads(1)
+    dataset, _ = _load_data(cfg)
+    _pretrained(_worker_cfg(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, task=task))),
+                dataset, [task])
+
+
+def _fit_job(cfg: TrainRunCfg, r: int, k: int, task: str) -> None:
+    """Worker process: train (or resume) one task of one fold; the parent then tests it from its checkpoint."""
+    torch.set_num_threads(1)
+    cfg = _worker_cfg(cfg)
+    dataset, source = _load_data(cfg)
+    inits, pre_names = _pretrained(cfg, dataset, [task])
+    fold = dataset.folds(cfg.folds, cfg.seed + r)[k]
+    _fold_trainer(cfg, source, fold, r, k, task, inits, pre_names).fit()
+
+
+def _in_workers(fn, jobs: list[tuple], workers: int, desc: str, progress: bool) -> None:
+    """Run ``fn(*job)`` for every job in ``workers`` spawned processes (one torch thread each); re-raises the
+    first failure."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    if not jobs:
+        return
+    with cf.ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(fn, *job) for job in jobs]
+        bar = tqdm(total=len(jobs), desc=desc, unit="job", disable=not progress)
+        for f in cf.as_completed(futures):
+            f.result()
+            bar.update()
+        bar.close()
+
+
+def _train_in_parallel(cfg: TrainRunCfg, dataset, tasks: list[str]) -> None:
+    """``workers > 1``: pre-train, then train every unfinished (fold, task) in worker processes, so that the
+    sequential pass of :func:`run` only reloads the finished checkpoints and tests them."""
+    prog = cfg.trainer.progress
+    if cfg.transfer.source != "none":
+        _in_workers(_pretrain_job, [(cfg, t) for t in tasks], cfg.workers, "pre-training", prog)
+    _, pre_names = _pretrained(cfg, dataset, tasks) if cfg.transfer.source != "none" else ({}, {})
+    jobs = []
+    for r in range(cfg.repetitions):
+        for k, fold in enumerate(dataset.folds(cfg.folds, cfg.seed + r)):
+            fdir = Path(cfg.out_dir) / f"rep{r:02d}" / f"fold{k}"
+            if _done_fold(fdir, _fold_key(cfg, fold, tasks, pre_names)) is None:
+                jobs += [(cfg, r, k, t) for t in tasks]
+    jobs.sort(key=lambda j: j[3] != "seg")  # the long segmenters first
+    _in_workers(_fit_job, jobs, cfg.workers, "folds", prog)
+
+
+def run(cfg: TrainRunCfg) -> dict:
+    """Run every repetition and fold (skipping finished folds); returns the results written to
+    ``results.json``. With ``cfg.workers > 1`` the (fold, task) trainings run concurrently in worker processes
+    first (CPU cores, or one GPU shared by several trainings)."""
+    distributed = dist.is_available() and dist.is_initialized()
+    rank = dist.get_rank() if distributed else 0
+    if distributed and cfg.workers > 1:
+        raise ValueError("workers > 1 runs folds in processes of its own: not under torchrun (use workers=1)")
+    out = Path(cfg.out_dir)
+    tasks = _tasks(cfg)
+    dataset, source = _load_data(cfg, progress=cfg.trainer.progress and rank == 0)
+    space = source.space
+    if cfg.workers > 1:
+        _train_in_parallel(cfg, dataset, tasks)
+    inits, pre_names = _pretrained(cfg, dataset, tasks)
 
     method = "PointNet-TL" if inits else "PointNet"
     head = {"format": 1, **_describe(cfg, dataset, method, pre_names), "config": to_dict(cfg)}
@@ -260,8 +347,8 @@ def run(cfg: TrainRunCfg) -> dict:
             fdir = out / f"rep{r:02d}" / f"fold{k}"
             key = _fold_key(cfg, fold, tasks, pre_names)
             mfile = fdir / "metrics.json"
-            done = json.loads(mfile.read_text()) if mfile.is_file() else None
-            if done is not None and done.get("key") == key and (fdir / "predictions.npz").is_file():
+            done = _done_fold(fdir, key)
+            if done is not None:
                 cls_p, seg_p = _load_predictions(fdir / "predictions.npz")
                 entry = done
                 log.info("rep %d fold %d: already done", r, k)
@@ -269,18 +356,7 @@ def run(cfg: TrainRunCfg) -> dict:
                 preds, fits, seconds = {}, {}, {}
                 trainer_seed = _seed_of(cfg.trainer.seed, cfg.seed, r, k)
                 for t in tasks:
-                    tcfg = dataclasses.replace(
-                        cfg.trainer, task=t, seed=trainer_seed, checkpoint_dir=str(fdir / t)
-                    )
-                    trainer = Trainer(
-                        source,
-                        fold,
-                        tcfg,
-                        cfg.model,
-                        task=t,
-                        init=inits.get(t),
-                        init_tag=pre_names.get(t, ""),
-                    )
+                    trainer = _fold_trainer(cfg, source, fold, r, k, t, inits, pre_names)
                     device = str(trainer.device)
                     fit = trainer.fit()
                     fits[t] = {

@@ -24,6 +24,8 @@ class TrainRunCfg:
             - 1``.
         seed: first fold seed; also mixed into every trainer seed.
         out_dir: results folder (``results.json``, ``rep<r>/fold<k>/...``); finished folds are not run again.
+        workers: (fold, task) trainings run at once, each in a process of its own with one torch thread (CPU
+            cores; on a GPU, several small trainings share the device). 1: one after the other in this process.
     """
 
     data: DataCfg = field(default_factory=DataCfg)
@@ -34,3 +36,8 @@ class TrainRunCfg:
     repetitions: int = 10
     seed: int = 0
     out_dir: str = "outputs/train"
+    workers: int = 1
+
+    def __post_init__(self):
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")

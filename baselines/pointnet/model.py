@@ -19,8 +19,15 @@
 identity added to the output, PyTorch BN epsilon, regulariser ``0.001 · mean_batch ‖A·Aᵀ − I‖_F`` (not
 squared). Widths and the heads are the same in both variants so that checkpoints are comparable.
 
-Point layout: inputs are ``[B, N, 3]`` (batch first, as the data layer), features run as ``[B, C, N]``. The
-transform multiplies row vectors, ``x' = x · A`` (as TF's ``tf.matmul(point_cloud, transform)``).
+Point layout: inputs are ``[B, N, 3]`` (batch first, as the data layer). ``layout="channels_last"`` (default)
+runs the shared per-point MLPs as matrix products on ``[B, N, C]`` (BatchNorm over the flattened ``[B·N, C]``)
+and splits the segmentation head's first layer: the global feature and one-hot are the same for every point of
+a cloud, so their part of the 4,944-channel product is computed once per cloud and broadcast, and the
+per-point features are multiplied piece by piece instead of being concatenated. ``layout="channels_first"`` is
+its slow, obvious twin: ``Conv1d``-style ``[B, C, N]`` features and the concatenated 4,944-channel input, as
+the TF graph. Both have the same parameters (a checkpoint of one loads into the other) and the same outputs and
+gradients up to float rounding (tested). The transform multiplies row vectors, ``x' = x · A`` (as TF's
+``tf.matmul(point_cloud, transform)``).
 """
 
 import math
@@ -57,6 +64,8 @@ class PointNetCfg:
         batch_norm: BatchNorm after every hidden layer (TF: yes; ``False`` only for tests and DDP checks).
         width: channel multiplier (1.0 = TF widths; smaller only for tests and benchmarks of the plumbing).
         one_hot: feed the one-hot object category to the segmentation head (TF: yes).
+        layout: ``"channels_last"`` (fast: matrix products on ``[B, N, C]``, split segmentation input) or
+            ``"channels_first"`` (its twin: ``[B, C, N]`` as the TF graph). Changes speed, not results.
     """
 
     variant: Literal["faithful", "port"] = "faithful"
@@ -68,6 +77,7 @@ class PointNetCfg:
     batch_norm: bool = True
     width: float = 1.0
     one_hot: bool = True
+    layout: Literal["channels_last", "channels_first"] = "channels_last"
 
 
 class PointNetOutput(NamedTuple):
@@ -97,11 +107,73 @@ def _bn(c: int, cfg: PointNetCfg) -> nn.Module:
     return nn.BatchNorm1d(c)
 
 
+class _PointLinear(nn.Module):
+    """Per-point linear map with weight ``[Cout, Cin]`` (a kernel-size-1 convolution).
+
+    ``channels_last``: ``[B, N, Cin] -> [B, N, Cout]`` as one matrix product; else ``[B, Cin, N] ->
+    [B, Cout, N]`` by ``conv1d``. Initialised as ``nn.Conv1d(cin, cout, 1)`` (same values from the same seed).
+    """
+
+    def __init__(self, cin: int, cout: int, channels_last: bool):
+        super().__init__()
+        self.channels_last = channels_last
+        self.weight = nn.Parameter(torch.empty(cout, cin))
+        self.bias = nn.Parameter(torch.empty(cout))
+        nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))  # nn.Conv1d / nn.Linear default
+        bound = 1.0 / math.sqrt(cin)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.channels_last:
+            return F.linear(x, self.weight, self.bias)
+        return F.conv1d(x, self.weight[:, :, None], self.bias)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        w = state_dict.get(prefix + "weight")
+        if w is not None and w.dim() == 3:  # checkpoints of the nn.Conv1d model: [Cout, Cin, 1]
+            state_dict[prefix + "weight"] = w[:, :, 0]
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+
+def _bn_relu(bn: nn.Module, relu: nn.Module, y: Tensor, channels_last: bool) -> Tensor:
+    """BatchNorm + ReLU over the channels of per-point features (statistics over batch and points in both
+    layouts). Channels last, BN runs on the flattened ``[B·N, C]`` and the in-place ReLU on BN's own output
+    (not on a view of it, which would make autograd copy slices back)."""
+    if channels_last:
+        return relu(bn(y.reshape(-1, y.shape[-1]))).view(y.shape)
+    return relu(bn(y))
+
+
 class _ConvBNReLU(nn.Sequential):
-    """Shared per-point layer: ``[B, Cin, N] -> [B, Cout, N]``."""
+    """Shared per-point layer: ``[B, N, Cin] -> [B, N, Cout]`` (channels last) or ``[B, Cin, N] ->
+    [B, Cout, N]``."""
 
     def __init__(self, cin: int, cout: int, cfg: PointNetCfg):
-        super().__init__(nn.Conv1d(cin, cout, 1), _bn(cout, cfg), nn.ReLU(inplace=True))
+        cl = cfg.layout == "channels_last"
+        super().__init__(_PointLinear(cin, cout, cl), _bn(cout, cfg), nn.ReLU(inplace=True))
+        self.channels_last = cl
+
+    def forward(self, x: Tensor) -> Tensor:
+        return _bn_relu(self[1], self[2], self[0](x), self.channels_last)
+
+    def forward_split(self, per_cloud: Tensor, per_point: list[Tensor]) -> Tensor:
+        """The layer on ``cat([per_cloud broadcast over points, *per_point], channels)`` without building it.
+
+        Args:
+            per_cloud: ``[B, Cg]`` features shared by every point of a cloud (first ``Cg`` input channels).
+            per_point: ``[B, N, C_i]`` features (channels last), in input-channel order.
+
+        Returns:
+            ``[B, N, Cout]``, equal to ``self(cat(...))`` up to float rounding.
+        """
+        lin = self[0]
+        widths = [per_cloud.shape[1]] + [f.shape[-1] for f in per_point]
+        w = lin.weight.split(widths, dim=1)
+        y = F.linear(per_point[0], w[1])
+        for f, wi in zip(per_point[1:], w[2:], strict=True):
+            y = y + F.linear(f, wi)
+        y = y + F.linear(per_cloud, w[0], lin.bias)[:, None, :]
+        return _bn_relu(self[1], self[2], y, True)
 
 
 class _FCBNReLU(nn.Sequential):
@@ -112,7 +184,8 @@ class _FCBNReLU(nn.Sequential):
 
 
 class TNet(nn.Module):
-    """Transformation network predicting a ``K×K`` matrix from ``[B, Cin, N]`` features.
+    """Transformation network predicting a ``K×K`` matrix from per-point features (``[B, N, Cin]`` channels
+    last, else ``[B, Cin, N]``).
 
     Args:
         cin: input channels (3 for the input transform).
@@ -125,6 +198,7 @@ class TNet(nn.Module):
         w = cfg.width
         self.k = k
         self.faithful = cfg.variant == "faithful"
+        self.point_dim = 1 if cfg.layout == "channels_last" else 2
         self.mlp = nn.Sequential(
             _ConvBNReLU(cin, _w(64, w), cfg),
             _ConvBNReLU(_w(64, w), _w(128, w), cfg),
@@ -141,17 +215,25 @@ class TNet(nn.Module):
                 self.out.bias.copy_(torch.eye(k).flatten())
 
     def forward(self, x: Tensor) -> Tensor:
-        """``[B, Cin, N]`` -> transform ``[B, K, K]``."""
-        g = self.mlp(x).amax(dim=2)  # [B, 1024]
+        """Per-point features -> transform ``[B, K, K]``."""
+        g = _max_pool(self.mlp(x), self.point_dim)  # [B, 1024]
         t = self.out(self.fc(g))  # [B, K*K]
         if not self.faithful:
             t = t + self.eye.to(t.dtype)
         return t.view(-1, self.k, self.k)
 
 
-def _apply(x: Tensor, transform: Tensor) -> Tensor:
-    """Row-vector transform of ``[B, C, N]`` features by ``[B, C, C]``: ``(xᵀ A)ᵀ``."""
+def _apply(x: Tensor, transform: Tensor, channels_last: bool) -> Tensor:
+    """Row-vector transform of per-point features by ``[B, C, C]``: ``x A`` (``[B, N, C]``) or ``(xᵀ A)ᵀ``
+    (``[B, C, N]``)."""
+    if channels_last:
+        return torch.bmm(x, transform.to(x.dtype))
     return torch.bmm(x.transpose(1, 2), transform.to(x.dtype)).transpose(1, 2)
+
+
+def _max_pool(x: Tensor, dim: int) -> Tensor:
+    """Symmetric max over the points (TF ``max_pool2d`` over ``[N, 1]``: the gradient goes to one maximum)."""
+    return x.max(dim=dim).values
 
 
 def feature_transform_regularizer(transform: Tensor, variant: str = "faithful") -> Tensor:
@@ -193,12 +275,15 @@ class _Encoder(nn.Module):
         )
         self.local_channels = sum(b) + sum(a)
         self.global_channels = a[-1]
+        self.channels_last = cfg.layout == "channels_last"
 
     def forward(self, points: Tensor) -> tuple[Tensor, list[Tensor], Tensor | None]:
-        """``[B, N, 3]`` -> (global ``[B, G]``, local features ``[B, C_i, N]`` (pre-transform), transform)."""
-        x = points.transpose(1, 2)  # [B, 3, N]
+        """``[B, N, 3]`` -> (global ``[B, G]``, local features (pre-transform; ``[B, N, C_i]`` channels last, else
+        ``[B, C_i, N]``), transform)."""
+        cl = self.channels_last
+        x = points if cl else points.transpose(1, 2)
         if self.input_tnet is not None:
-            x = _apply(x, self.input_tnet(x))
+            x = _apply(x, self.input_tnet(x), cl)
         feats = []
         for layer in self.before:
             x = layer(x)
@@ -206,11 +291,11 @@ class _Encoder(nn.Module):
         ft = None
         if self.feature_tnet is not None:
             ft = self.feature_tnet(x)
-            x = _apply(x, ft)
+            x = _apply(x, ft, cl)
         for layer in self.after:
             x = layer(x)
             feats.append(x)
-        return x.amax(dim=2), feats, ft
+        return _max_pool(x, 1 if cl else 2), feats, ft
 
 
 class PointNetCls(nn.Module):
@@ -297,7 +382,7 @@ class PointNetSeg(nn.Module):
             _ConvBNReLU(_w(256, w), _w(256, w), cfg),
             nn.Dropout(cfg.dropout_seg),
             _ConvBNReLU(_w(256, w), _w(128, w), cfg),
-            nn.Conv1d(_w(128, w), num_parts, 1),
+            _PointLinear(_w(128, w), num_parts, cfg.layout == "channels_last"),
         )
 
     def forward(self, points: Tensor, category: Tensor) -> PointNetOutput:
@@ -308,9 +393,12 @@ class PointNetSeg(nn.Module):
         top = [glob]
         if self.cfg.one_hot:
             top.append(F.one_hot(category, self.num_categories).to(glob.dtype))
-        top = torch.cat(top, dim=1)[:, :, None].expand(-1, -1, n)  # [B, G(+C), N]
-        logits = self.seg_head(torch.cat([top, *feats], dim=1))  # [B, P, N]
-        return PointNetOutput(logits.transpose(1, 2), cls_logits, ft)
+        top = torch.cat(top, dim=1)  # [B, G(+C)]: the same for every point of a cloud
+        first, rest = self.seg_head[0], self.seg_head[1:]
+        if self.cfg.layout == "channels_last":
+            return PointNetOutput(rest(first.forward_split(top, feats)), cls_logits, ft)  # [B, N, P]
+        x = torch.cat([top[:, :, None].expand(-1, -1, n), *feats], dim=1)  # [B, 4944, N]
+        return PointNetOutput(rest(first(x)).transpose(1, 2), cls_logits, ft)
 
 
 def build_model(

@@ -11,8 +11,10 @@ doubled). On our small folds an absolute step would never be reached in 500 epoc
 are ``lr_decay_epochs`` / ``bn_decay_epochs`` epochs of the fitted set (``samples_per_epoch = steps · batch``;
 the last partial batch is dropped, as TF does); ``lr_decay_step_samples`` sets TF's absolute value instead.
 
-Model selection uses a held-out validation split of the training fold (never the test fold). Every epoch an
-atomic checkpoint is written; a run started again with the same settings resumes from it and gives the same
+Model selection uses a held-out validation split of the training fold (never the test fold); with ``patience``
+training stops once the validation score has not improved for that many epochs (early stopping), and the
+best-validation weights are restored for the test either way. Every ``checkpoint_every`` epochs (and at the
+last one) an atomic checkpoint is written; a run started again with the same settings resumes from it and gives the same
 result as an uninterrupted run (data order, resampling, augmentation and dropout are seeded per epoch). Under
 ``torch.distributed`` (``torchrun``) the model is wrapped in DDP, each rank reads its share of every global
 batch (``DistributedSampler``; ``batch_size`` is the *global* batch) and only rank 0 writes files.
@@ -55,7 +57,18 @@ from bishtorch.provenance import write_bytes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrainCfg", "Trainer", "FitResult", "Predictions", "fold_metrics", "lr_at", "bn_momentum_at"]
+__all__ = [
+    "TrainCfg",
+    "Trainer",
+    "FitResult",
+    "Predictions",
+    "fold_metrics",
+    "lr_at",
+    "bn_momentum_at",
+    "RESULT_NEUTRAL",
+    "TRAJECTORY_NEUTRAL",
+    "settings_key",
+]
 
 #: TF defaults per task: (lr decay rate, BN decay step in lr-decay steps).
 _TF_LR_RATE = {"cls": 0.7, "seg": 0.5}
@@ -100,6 +113,12 @@ class TrainCfg:
         plot: draw ``curves.png`` (matplotlib).
         plot_every: redraw it every this many epochs (0: only at the end).
         sync_bn: SyncBatchNorm under DDP on CUDA.
+        patience: early stopping: stop after this many epochs without a better validation score (``None``: run
+            every epoch). Needs a validation split.
+        checkpoint_every: write ``last.pt`` every this many epochs (and always at the last one); more than 1
+            when epochs are short (GPU), since a segmenter's checkpoint is ~100 MB.
+        compile: ``torch.compile`` the training step (forward + loss; the backward is compiled with it). Same
+            numerics up to float rounding; pays off for long runs (compiling takes ~1 min per model on CPU).
     """
 
     task: Literal["cls", "seg", "both"] = "both"
@@ -132,6 +151,39 @@ class TrainCfg:
     plot: bool = True
     plot_every: int = 10
     sync_bn: bool = True
+    patience: int | None = None
+    checkpoint_every: int = 1
+    compile: bool = False
+
+
+#: Settings that change neither how a model trains nor its test results (only speed, files, display).
+RESULT_NEUTRAL = frozenset(
+    {
+        "progress",
+        "device",
+        "num_workers",
+        "plot",
+        "plot_every",
+        "checkpoint_dir",
+        "checkpoint_every",
+        "eval_batch_size",
+        "amp",
+        "compile",
+    }
+)
+#: ... plus those that change when training stops or how the test is run, not a checkpoint's trajectory (a
+#: checkpoint resumes across them; a finished fold is re-evaluated when they change).
+TRAJECTORY_NEUTRAL = RESULT_NEUTRAL | {"epochs", "patience", "eval_points"}
+#: Architecture settings that change speed only (``layout``: both layouts share parameters and results).
+_MODEL_NEUTRAL = frozenset({"layout"})
+
+
+def settings_key(cfg: "TrainCfg", model_cfg: PointNetCfg, skip: frozenset = RESULT_NEUTRAL) -> dict:
+    """The training and model settings that matter, as plain dicts (for fingerprints and fold keys)."""
+    return {
+        "cfg": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in skip},
+        "model": {k: v for k, v in dataclasses.asdict(model_cfg).items() if k not in _MODEL_NEUTRAL},
+    }
 
 
 def _decay_steps(cfg: TrainCfg, task: str, samples_per_epoch: int) -> tuple[float, float]:
@@ -253,6 +305,13 @@ class Trainer:
         self.task = task or cfg.task
         if self.task not in ("cls", "seg"):
             raise ValueError(f"Trainer trains 'cls' or 'seg', got task={self.task!r}")
+        if cfg.patience is not None and (cfg.patience < 1 or cfg.val_fraction <= 0):
+            raise ValueError(
+                f"trainer.patience={cfg.patience}: early stopping needs patience >= 1 and a validation split "
+                f"(val_fraction > 0, got {cfg.val_fraction})"
+            )
+        if cfg.checkpoint_every < 1:
+            raise ValueError(f"trainer.checkpoint_every must be >= 1, got {cfg.checkpoint_every}")
         self.fold = fold
         self.distributed, self.rank, self.world = _dist_info()
         self.device = resolve_train_device(cfg.device)
@@ -329,6 +388,7 @@ class Trainer:
         self.steps_per_epoch = len(self.sampler) // self.local_batch
         self.samples_per_epoch = self.steps_per_epoch * self.global_batch
         self.ckpt_dir = Path(cfg.checkpoint_dir) if cfg.checkpoint_dir else None
+        self._step_loss = torch.compile(self.loss) if cfg.compile else self.loss
 
     # ------------------------------------------------------------------ loss / steps
 
@@ -344,8 +404,8 @@ class Trainer:
             valid = lab >= 0
             n = valid.sum(1)
             per_obj = (per_pt * valid).sum(1) / n.clamp_min(1)  # TF: mean over points, then over clouds
-            has = n > 0
-            seg = per_obj[has].mean() if bool(has.any()) else per_pt.sum() * 0
+            has = n > 0  # mean over the clouds with labelled points (0 when none; no data-dependent branch)
+            seg = (per_obj * has).sum() / has.sum().clamp_min(1)
             loss = self.cfg.seg_weight * seg
             if self.cfg.seg_weight < 1:
                 loss = loss + (1 - self.cfg.seg_weight) * F.cross_entropy(out.cls_logits.float(), cat)
@@ -385,7 +445,7 @@ class Trainer:
             batch = self._to(batch)
             self.opt.zero_grad(set_to_none=True)
             with torch.autocast(self.device.type, dtype=torch.float16, enabled=self.use_amp):
-                loss, h, c = self.loss(batch)
+                loss, h, c = self._step_loss(batch)
             self.scaler.scale(loss).backward()
             self.scaler.step(self.opt)
             self.scaler.update()
@@ -476,23 +536,9 @@ class Trainer:
 
     def fingerprint(self) -> str:
         """Digest of everything that must match for a checkpoint to be resumed."""
-        skip = {
-            "epochs",
-            "progress",
-            "device",
-            "num_workers",
-            "plot",
-            "plot_every",
-            "checkpoint_dir",
-            "eval_batch_size",
-            "eval_points",
-            "amp",
-        }
-        c = {k: v for k, v in dataclasses.asdict(self.cfg).items() if k not in skip}
         blob = json.dumps(
             {
-                "cfg": c,
-                "model": dataclasses.asdict(self.model_cfg),
+                **settings_key(self.cfg, self.model_cfg, TRAJECTORY_NEUTRAL),
                 "task": self.task,
                 "trunk": self.trunk,
                 "train": np.asarray(self.fold.train).tolist(),
@@ -540,6 +586,11 @@ class Trainer:
         elif getattr(self, "_best_state", None) is not None:
             self.net.load_state_dict(self._best_state)
 
+    def _stopped(self, epochs_done: int, best: tuple) -> bool:
+        """Early stopping: ``patience`` epochs have passed since the best validation epoch ``best[2]``."""
+        p = self.cfg.patience
+        return p is not None and epochs_done > 0 and epochs_done - best[2] >= p
+
     def _write_log(self, rows: list, final: bool = False) -> None:
         if self.ckpt_dir is None or self.rank != 0 or not rows:
             return
@@ -561,6 +612,7 @@ class Trainer:
         if ck is not None:
             rows, step, start, best = list(ck["rows"]), ck["step"], ck["epoch"], tuple(ck["best"])
             log.info("resumed %s at epoch %d", self.ckpt_dir, start)
+        last = self.cfg.epochs if not self._stopped(start, best) else start
         bar = tqdm(
             range(start, self.cfg.epochs),
             desc=f"pointnet-{self.task}",
@@ -571,6 +623,8 @@ class Trainer:
             total=self.cfg.epochs,
         )
         for epoch in bar:
+            if epoch >= last:
+                break
             t0 = time.perf_counter()
             lr = lr_at(self.cfg, self.task, step * self.global_batch, self.samples_per_epoch)
             mom = bn_momentum_at(self.cfg, self.task, step * self.global_batch, self.samples_per_epoch)
@@ -592,16 +646,20 @@ class Trainer:
                     "seconds": time.perf_counter() - t0,
                 }
             )
+            stop = self._stopped(epoch + 1, best) or epoch + 1 == self.cfg.epochs
             if self.rank == 0 and self.ckpt_dir is not None:
                 if improved:
                     atomic_torch_save(
                         {"model": self.net.state_dict(), "epoch": epoch + 1}, self.ckpt_dir / "best.pt"
                     )
-                atomic_torch_save(self.state(epoch + 1, step, rows, best), self.ckpt_dir / "last.pt")
+                if stop or (epoch + 1) % self.cfg.checkpoint_every == 0:
+                    atomic_torch_save(self.state(epoch + 1, step, rows, best), self.ckpt_dir / "last.pt")
             elif improved:
                 self._best_state = {k: v.detach().clone() for k, v in self.net.state_dict().items()}
             self._write_log(rows)
             bar.set_postfix(loss=f"{train_loss:.3f}", acc=f"{train_acc:.1f}", val=f"{val_acc:.1f}")
+            if stop:
+                break
         bar.close()
         if self.distributed:
             dist.barrier()  # rank 0 has written best.pt

@@ -8,3 +8,4 @@ dropout_seg: 0.2
 batch_norm: true
 width: 1.0
 one_hot: true
+layout: channels_last    # channels_last (fast) | channels_first (its twin: [B, C, N] as the TF graph); same results

@@ -15,6 +15,8 @@ from baselines.pointnet.data import (
 )
 from baselines.pointnet.model import (
     PointNetCfg,
+    _PointLinear,
+    build_model,
     PointNetCls,
     PointNetSeg,
     TNet,
@@ -44,12 +46,12 @@ class TestShapes:
     def test_tf_widths(self):
         seg = PointNetSeg(50, 16)
         # 2048 global + 16 one-hot + 64 + 128 + 128 + 512 + 2048 local channels (TF part_seg, yanx27's 4944)
-        assert seg.seg_head[0][0].in_channels == 4944
-        assert [m.out_channels for m in seg.seg_head if isinstance(m, nn.Conv1d)] == [50]
+        assert seg.seg_head[0][0].weight.shape == (256, 4944)
+        assert seg.seg_head[-1].weight.shape == (50, 128)
         cls = PointNetCls(40)
         lin = [m for m in cls.head.modules() if isinstance(m, nn.Linear)]
         assert [(m.in_features, m.out_features) for m in lin] == [(1024, 512), (512, 256), (256, 40)]
-        widths = [layer[0].out_channels for layer in [*cls.encoder.before, *cls.encoder.after]]
+        widths = [layer[0].weight.shape[0] for layer in [*cls.encoder.before, *cls.encoder.after]]
         assert widths == [64, 64, 64, 128, 1024]
 
     def test_no_transforms(self):
@@ -63,7 +65,7 @@ class TestTNet:
         for k, cin in ((3, 3), (64, 64)):
             t = TNet(cin, k, PointNetCfg()).eval()
             eye = torch.eye(k).expand(4, k, k)
-            torch.testing.assert_close(t(torch.randn(4, cin, 20)), eye, rtol=0, atol=0)
+            torch.testing.assert_close(t(torch.randn(4, 20, cin)), eye, rtol=0, atol=0)
             assert torch.count_nonzero(t.out.weight) == 0
 
     def test_port_adds_identity(self):
@@ -72,7 +74,7 @@ class TestTNet:
         with torch.no_grad():
             t.out.weight.zero_()
             t.out.bias.zero_()
-        torch.testing.assert_close(t(torch.randn(2, 3, 10)), torch.eye(3).expand(2, 3, 3))
+        torch.testing.assert_close(t(torch.randn(2, 10, 3)), torch.eye(3).expand(2, 3, 3))
 
     def test_transform_is_row_vector_matmul(self):
         # TF: tf.matmul(point_cloud [B, N, 3], transform [B, 3, 3]), i.e. x' = x · A for row vectors
@@ -88,7 +90,66 @@ class TestTNet:
         seen = []
         net.encoder.before[0].register_forward_hook(lambda m, inp, out: seen.append(inp[0]))
         net(x)
-        torch.testing.assert_close(seen[0], (x @ a).transpose(1, 2))
+        torch.testing.assert_close(seen[0], x @ a)  # channels last: [B, N, 3]
+
+
+class TestLayouts:
+    """The fast channels-last model against its twin (``[B, C, N]`` features, the concatenated 4,944-channel
+    segmentation input, as the TF graph): same parameters, outputs and gradients (float64, so that no max-pool
+    winner flips on rounding)."""
+
+    @staticmethod
+    def _pair(task, **kw):
+        nets = []
+        for layout in ("channels_last", "channels_first"):
+            torch.manual_seed(3)
+            cfg = PointNetCfg(layout=layout, dropout_cls=0.0, dropout_seg=0.0, **kw)
+            nets.append(build_model(task, cfg, 4, 9).double().train())
+        return nets
+
+    @pytest.mark.parametrize("task", ["cls", "seg"])
+    @pytest.mark.parametrize("variant", ["faithful", "port"])
+    def test_outputs_and_gradients_agree(self, task, variant):
+        fast, twin = self._pair(task, variant=variant, width=0.25)
+        sf, st = fast.state_dict(), twin.state_dict()
+        assert sf.keys() == st.keys() and all(torch.equal(sf[k], st[k]) for k in sf)  # same init, same names
+        g = torch.Generator().manual_seed(0)
+        x = torch.rand(3, 50, 3, generator=g, dtype=torch.float64)
+        cat = torch.tensor([0, 3, 1])
+        outs = []
+        for net in (fast, twin):
+            out = net(x, cat)
+            w = torch.linspace(-1, 1, out.logits.numel(), dtype=torch.float64).view_as(out.logits)
+            loss = (w * out.logits).sum() + out.cls_logits.square().sum()
+            loss = loss + feature_transform_regularizer(out.feature_transform, variant)
+            loss.backward()
+            outs.append(out)
+        torch.testing.assert_close(outs[0].logits, outs[1].logits, rtol=1e-9, atol=1e-10)
+        torch.testing.assert_close(outs[0].feature_transform, outs[1].feature_transform, rtol=1e-9, atol=1e-10)
+        # biases before a BatchNorm have a gradient of 0 up to rounding: compare on the network's gradient scale
+        scale = max(float(p.grad.abs().max()) for p in twin.parameters() if p.grad is not None)
+        for (name, pf), (_, pt) in zip(fast.named_parameters(), twin.named_parameters(), strict=True):
+            if pt.grad is None:
+                assert pf.grad is None, name
+                continue
+            torch.testing.assert_close(pf.grad, pt.grad, rtol=1e-7, atol=1e-10 * scale, msg=name)
+
+    def test_without_batch_norm_and_transforms(self):
+        fast, twin = self._pair("seg", batch_norm=False, input_transform=False, feature_transform=False)
+        x = torch.rand(2, 17, 3, dtype=torch.float64)
+        cat = torch.tensor([2, 0])
+        torch.testing.assert_close(fast(x, cat).logits, twin(x, cat).logits, rtol=1e-9, atol=1e-10)
+
+    def test_loads_conv1d_checkpoints(self):
+        # the model before the layouts held nn.Conv1d weights [Cout, Cin, 1]; they load into both layouts
+        net = PointNetSeg(9, 4, PointNetCfg(width=0.125))
+        conv = {f"{name}.weight" for name, m in net.named_modules() if isinstance(m, _PointLinear)}
+        old = {k: v[:, :, None] if k in conv else v for k, v in net.state_dict().items()}
+        assert len(conv) == 15  # 3 + 3 T-Net layers, 5 trunk layers, 4 segmentation-head layers
+        assert sum(v.dim() == 3 for v in old.values()) == len(conv)
+        other = PointNetSeg(9, 4, PointNetCfg(width=0.125, layout="channels_first"))
+        other.load_state_dict(old)
+        assert all(torch.equal(other.state_dict()[k], net.state_dict()[k]) for k in net.state_dict())
 
 
 class TestRegularizer:

@@ -237,19 +237,25 @@ def _check_run_folder(out, res, method):
     assert len(mine) == 1 and mine[0]["cat_acc"] == pytest.approx(s["cat_acc"])  # the report's row is this run
 
 
+#: a seconds-long ``bishtorch train`` run: 2 folds of 6 procedural objects, 64 points, 1/8 widths
+_TINY_RUN = (
+    "trainer=tiny",
+    "model=tiny",
+    "repetitions=1",
+    "folds=2",
+    "data.categories=[cup,hammer]",
+    "data.per_category=3",
+    "trainer.num_points=64",
+    "trainer.eval_points=64",
+    "trainer.plot=false",
+)
+
+
 def test_cli_transfer_tiny(tmp_path):
     out = tmp_path / "tl"
     args = [
-        "trainer=tiny",
-        "model=tiny",
-        "repetitions=1",
-        "folds=2",
-        "data.categories=[cup,hammer]",
-        "data.per_category=3",
-        "trainer.num_points=64",
-        "trainer.eval_points=64",
+        *_TINY_RUN,
         "trainer.task=cls",
-        "trainer.plot=false",
         "transfer.source=procedural",
         "transfer.per_category=2",
         "transfer.epochs=1",
@@ -261,3 +267,54 @@ def test_cli_transfer_tiny(tmp_path):
     assert res["pretrain_source"]["cls"].startswith("procedural:seed=10000,")  # data seed 0 + offset 10,000
     assert (out / "pretrain" / "cls" / "best.pt").is_file() and "seg_acc" not in res["folds"][0]["metrics"]
     _check_run_folder(out, res, "PointNet-TL")
+
+
+def test_early_stopping_restores_best_and_resumes_stopped(toy, tmp_path, monkeypatch):
+    fold = toy.folds(3, 0)[0]
+    scores = iter([(1.0, 50.0), (0.9, 60.0), (0.8, 55.0), (0.7, 58.0), (0.6, 59.0), (0.5, 90.0)])
+    monkeypatch.setattr(Trainer, "_validate", lambda self: next(scores))  # (loss, acc): best at epoch 2
+    best_states = {}
+    real_fit_epoch = Trainer._train_epoch
+
+    def train_epoch(self, epoch, step0):
+        out = real_fit_epoch(self, epoch, step0)
+        best_states[epoch + 1] = {k: v.clone() for k, v in self.net.state_dict().items()}
+        return out
+
+    monkeypatch.setattr(Trainer, "_train_epoch", train_epoch)
+    cfg = _cfg(epochs=20, patience=3, checkpoint_dir=str(tmp_path))
+    tr = Trainer(toy, fold, cfg, TINY)
+    res = tr.fit()
+    # epoch 2 is the best; epochs 3, 4 and 5 do not beat it: stop after 5 (epoch 6's 90 % is never seen)
+    assert (res.best_epoch, res.epochs_run, res.best_val_acc) == (2, 5, 60.0)
+    _same_state(tr.net.state_dict(), best_states[2])  # the best-validation weights are restored
+    assert torch.load(tmp_path / "last.pt", weights_only=False)["epoch"] == 5
+    # run again with the same settings: the stopped run is not continued (no further epoch is trained)
+    monkeypatch.setattr(Trainer, "_train_epoch", lambda *a: pytest.fail("trained after early stop"))
+    again = Trainer(toy, fold, cfg, TINY).fit()
+    assert (again.best_epoch, again.epochs_run) == (2, 5)
+
+
+def test_patience_needs_validation(toy):
+    with pytest.raises(ValueError, match="patience"):
+        Trainer(toy, toy.folds(3, 0)[0], _cfg(patience=2, val_fraction=0.0), TINY)
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        Trainer(toy, toy.folds(3, 0)[0], _cfg(checkpoint_every=0), TINY)
+
+
+def test_checkpoint_every_still_resumes_and_writes_the_last_epoch(toy, tmp_path):
+    fold = toy.folds(3, 0)[0]
+    Trainer(toy, fold, _cfg(epochs=3, checkpoint_every=2, checkpoint_dir=str(tmp_path)), TINY).fit()
+    assert torch.load(tmp_path / "last.pt", weights_only=False)["epoch"] == 3  # the last epoch always
+    res = Trainer(toy, fold, _cfg(epochs=5, checkpoint_every=2, checkpoint_dir=str(tmp_path)), TINY).fit()
+    assert res.epochs_run == 5 and [r["epoch"] for r in res.rows] == [1, 2, 3, 4, 5]
+
+
+def test_workers_give_the_same_run_as_one_process(tmp_path):
+    base = list(_TINY_RUN)
+    assert cli.main(base + [f"out_dir={tmp_path / 'one'}"]) == 0
+    assert cli.main(base + ["workers=2", f"out_dir={tmp_path / 'two'}"]) == 0
+    one, two = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("one", "two"))
+    assert one["summary"] == two["summary"]
+    for a, b in zip(one["folds"], two["folds"], strict=True):
+        assert a["key"] == b["key"] and a["metrics"] == b["metrics"] and a["train"] == b["train"]
