@@ -30,22 +30,16 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
-from baselines.pointnet.config import TrainRunCfg
+from baselines.pointnet.config import TrainRunCfg, settings_key
+from baselines.pointnet.curves import plot_run_curves
 from baselines.pointnet.data import ObjectCloudSource
-from baselines.pointnet.trainer import (
-    Predictions,
-    Trainer,
-    _atomic_write_bytes,
-    _seed_of,
-    fold_metrics,
-    resolve_train_device,
-    settings_key,
-)
+from baselines.pointnet.evaluation import Predictions, fold_metrics
+from baselines.pointnet.trainer import Trainer, _seed_of, resolve_train_device
 from baselines.pointnet.transfer import build_source, load_trunk, pretrain
 from bishtorch.config.convert import to_dict
 from bishtorch.data.dataset import ObjectDataset
 from bishtorch.eval.summary import write_summary
-from bishtorch.provenance import git_commit, metadata, write_json
+from bishtorch.provenance import git_commit, metadata, write_bytes, write_json
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +56,7 @@ _SUMMARY_KEYS = (
 
 
 def _write_json(path: Path, obj) -> None:
-    _atomic_write_bytes(path, json.dumps(obj, indent=1, default=float).encode())
+    write_bytes(path, json.dumps(obj, indent=1, default=float).encode())
 
 
 def _save_predictions(path: Path, cls: Predictions | None, seg: Predictions | None) -> None:
@@ -83,7 +77,7 @@ def _save_predictions(path: Path, cls: Predictions | None, seg: Predictions | No
 
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    _atomic_write_bytes(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
 
 
 def _load_predictions(path: Path) -> tuple[Predictions | None, Predictions | None]:
@@ -408,6 +402,9 @@ def run(cfg: TrainRunCfg) -> dict:
     results["device"] = device
     if rank == 0:
         _write_json(out / "results.json", results)
+        png = plot_run_curves(out, title=f"{method} on {cfg.data.name}: training loss and validation accuracy")
+        if png is not None and cfg.trainer.plot:
+            write_bytes(out / "curves.png", png)
         write_summary(out)
         write_json(out / "run.json", {**head, "meta": metadata(device or "cpu"), "status": "complete",
                                       "wall_s": time.perf_counter() - t_run})

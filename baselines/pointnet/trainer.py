@@ -1,15 +1,6 @@
 """One PointNet trainer for classification and part segmentation on the shared folds.
 
-The TF schedules are reproduced in *sample* units (TF counts ``global_step · batch_size``):
-
-- learning rate ``max(lr_min, lr · rate^floor(samples / decay_step))`` (Adam, staircase);
-- BN momentum ``max(0.01, 0.5 · 0.5^floor(samples / bn_decay_step))`` (TF ``bn_decay = 1 - momentum``, clipped
-  at 0.99).
-
-TF's decay steps are absolute (200,000 samples ≈ 20 epochs of ModelNet40; part seg 16,881·20 samples, BN step
-doubled). On our small folds an absolute step would never be reached in 500 epochs, so by default the steps
-are ``lr_decay_epochs`` / ``bn_decay_epochs`` epochs of the fitted set (``samples_per_epoch = steps · batch``;
-the last partial batch is dropped, as TF does); ``lr_decay_step_samples`` sets TF's absolute value instead.
+The TF schedules are in :mod:`baselines.pointnet.schedules`, the settings in :mod:`baselines.pointnet.config`.
 
 Model selection uses a held-out validation split of the training fold (never the test fold); with ``patience``
 training stops once the validation score has not improved for that many epochs (early stopping), and the
@@ -31,9 +22,8 @@ import os
 import time
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -44,168 +34,17 @@ from torch.utils.data import DataLoader
 from torch.utils.data.distributed import DistributedSampler
 from tqdm.auto import tqdm
 
+from baselines.pointnet.config import TRAJECTORY_NEUTRAL, TrainCfg, settings_key
+from baselines.pointnet.curves import plot_curves
 from baselines.pointnet.data import CloudSource, ObjectCloudSource, PartSpace, PointNetDataset
-from baselines.pointnet.model import (
-    PointNetCfg,
-    build_model,
-    feature_transform_regularizer,
-    set_bn_momentum,
-    staircase,
-)
-from bishtorch import metrics
+from baselines.pointnet.evaluation import Predictions, restricted_argmax
+from baselines.pointnet.model import PointNetCfg, build_model, feature_transform_regularizer, set_bn_momentum
+from baselines.pointnet.schedules import bn_momentum_at, lr_at
 from bishtorch.provenance import write_bytes
 
 log = logging.getLogger(__name__)
 
-__all__ = [
-    "TrainCfg",
-    "Trainer",
-    "FitResult",
-    "Predictions",
-    "fold_metrics",
-    "lr_at",
-    "bn_momentum_at",
-    "RESULT_NEUTRAL",
-    "TRAJECTORY_NEUTRAL",
-    "settings_key",
-]
-
-#: TF defaults per task: (lr decay rate, BN decay step in lr-decay steps).
-_TF_LR_RATE = {"cls": 0.7, "seg": 0.5}
-_TF_BN_EPOCHS = {"cls": 20.0, "seg": 40.0}
-
-
-@dataclass
-class TrainCfg:
-    """Training settings (defaults: the paper's Table III protocol on the TF recipe).
-
-    Attributes:
-        task: ``"cls"``, ``"seg"`` or ``"both"`` (the entry point trains a classifier and a segmenter per
-            fold).
-        epochs: training epochs (paper 500).
-        batch_size: global batch (TF 32); divided among DDP ranks.
-        lr: initial Adam learning rate (paper 0.001).
-        lr_decay_rate: staircase factor (``None``: TF, 0.7 for cls, 0.5 for seg).
-        lr_decay_epochs: decay step in epochs of the fitted set.
-        lr_decay_step_samples: absolute decay step in samples (TF 200000 cls); overrides ``lr_decay_epochs``.
-        lr_min: learning-rate floor (TF 1e-5).
-        bn_momentum_init, bn_momentum_rate, bn_momentum_min: TF 0.5, 0.5, 0.01 (PyTorch momentum).
-        bn_decay_epochs: BN step in epochs (``None``: TF, 20 for cls and 40 for seg); with
-            ``lr_decay_step_samples`` the BN step is that value times ``bn_decay_epochs / lr_decay_epochs``.
-        weight_decay: Adam L2 (TF 0).
-        num_points: points per training sample (resampled, seeded).
-        augment: ``"tf"`` (cls: rotation about the up axis + jitter; seg: none, as TF), ``"none"``,
-            ``"rotate_jitter"`` (both tasks).
-        jitter_sigma, jitter_clip: TF 0.01, 0.05.
-        seg_weight: segmentation loss weight; ``1 - seg_weight`` goes to the auxiliary classifier (TF 1.0).
-        val_fraction: share of the training fold held out for model selection (0 = select the last epoch).
-        seed: seeds model init, data order, resampling, augmentation and dropout.
-        device: ``"cpu"``, ``"cuda"``, ``"cuda:1"`` or ``"auto"``; under torchrun CUDA ranks use
-            ``LOCAL_RANK``.
-        amp: float16 autocast + grad scaling (CUDA only; ignored on CPU).
-        checkpoint_dir: folder for ``last.pt``, ``best.pt``, ``log.csv``, ``curves.png`` (``None``: no files,
-            no resume).
-        eval_points: segmentation test clouds: ``None`` = every point of the cloud (TF ``part_seg/test.py``);
-            an int resamples that many and propagates labels to all points by nearest neighbour.
-        eval_batch_size: batch of the validation and classification test passes.
-        num_workers: DataLoader workers.
-        progress: tqdm progress bars (rank 0).
-        plot: draw ``curves.png`` (matplotlib).
-        plot_every: redraw it every this many epochs (0: only at the end).
-        sync_bn: SyncBatchNorm under DDP on CUDA.
-        patience: early stopping: stop after this many epochs without a better validation score (``None``: run
-            every epoch). Needs a validation split.
-        checkpoint_every: write ``last.pt`` every this many epochs (and always at the last one); more than 1
-            when epochs are short (GPU), since a segmenter's checkpoint is ~100 MB.
-        compile: ``torch.compile`` the training step (forward + loss; the backward is compiled with it). Same
-            numerics up to float rounding; pays off for long runs (compiling takes ~1 min per model on CPU).
-    """
-
-    task: Literal["cls", "seg", "both"] = "both"
-    epochs: int = 500
-    batch_size: int = 32
-    lr: float = 0.001
-    lr_decay_rate: float | None = None
-    lr_decay_epochs: float = 20.0
-    lr_decay_step_samples: int | None = None
-    lr_min: float = 1e-5
-    bn_momentum_init: float = 0.5
-    bn_momentum_rate: float = 0.5
-    bn_momentum_min: float = 0.01
-    bn_decay_epochs: float | None = None
-    weight_decay: float = 0.0
-    num_points: int = 2048
-    augment: Literal["tf", "none", "rotate_jitter"] = "tf"
-    jitter_sigma: float = 0.01
-    jitter_clip: float = 0.05
-    seg_weight: float = 1.0
-    val_fraction: float = 0.1
-    seed: int = 0
-    device: str = "auto"
-    amp: bool = True
-    checkpoint_dir: str | None = None
-    eval_points: int | None = None
-    eval_batch_size: int = 32
-    num_workers: int = 0
-    progress: bool = True
-    plot: bool = True
-    plot_every: int = 10
-    sync_bn: bool = True
-    patience: int | None = None
-    checkpoint_every: int = 1
-    compile: bool = False
-
-
-#: Settings that change neither how a model trains nor its test results (only speed, files, display).
-RESULT_NEUTRAL = frozenset(
-    {
-        "progress",
-        "device",
-        "num_workers",
-        "plot",
-        "plot_every",
-        "checkpoint_dir",
-        "checkpoint_every",
-        "eval_batch_size",
-        "amp",
-        "compile",
-    }
-)
-#: ... plus those that change when training stops or how the test is run, not a checkpoint's trajectory (a
-#: checkpoint resumes across them; a finished fold is re-evaluated when they change).
-TRAJECTORY_NEUTRAL = RESULT_NEUTRAL | {"epochs", "patience", "eval_points"}
-#: Architecture settings that change speed only (``layout``: both layouts share parameters and results).
-_MODEL_NEUTRAL = frozenset({"layout"})
-
-
-def settings_key(cfg: "TrainCfg", model_cfg: PointNetCfg, skip: frozenset = RESULT_NEUTRAL) -> dict:
-    """The training and model settings that matter, as plain dicts (for fingerprints and fold keys)."""
-    return {
-        "cfg": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in skip},
-        "model": {k: v for k, v in dataclasses.asdict(model_cfg).items() if k not in _MODEL_NEUTRAL},
-    }
-
-
-def _decay_steps(cfg: TrainCfg, task: str, samples_per_epoch: int) -> tuple[float, float]:
-    bn_epochs = cfg.bn_decay_epochs if cfg.bn_decay_epochs is not None else _TF_BN_EPOCHS[task]
-    if cfg.lr_decay_step_samples is not None:
-        lr_step = float(cfg.lr_decay_step_samples)
-        return lr_step, lr_step * bn_epochs / cfg.lr_decay_epochs
-    return cfg.lr_decay_epochs * samples_per_epoch, bn_epochs * samples_per_epoch
-
-
-def lr_at(cfg: TrainCfg, task: str, samples: int, samples_per_epoch: int) -> float:
-    """Learning rate after ``samples`` training samples (TF staircase exponential decay with floor)."""
-    rate = cfg.lr_decay_rate if cfg.lr_decay_rate is not None else _TF_LR_RATE[task]
-    step, _ = _decay_steps(cfg, task, samples_per_epoch)
-    return staircase(cfg.lr, rate, step, samples, floor=cfg.lr_min)
-
-
-def bn_momentum_at(cfg: TrainCfg, task: str, samples: int, samples_per_epoch: int) -> float:
-    """PyTorch BN momentum after ``samples`` samples: ``max(min, init · rate^floor(samples / step))``."""
-    _, step = _decay_steps(cfg, task, samples_per_epoch)
-    return staircase(cfg.bn_momentum_init, cfg.bn_momentum_rate, step, samples, floor=cfg.bn_momentum_min)
-
+__all__ = ["Trainer", "FitResult", "atomic_torch_save", "resolve_train_device"]
 
 class FitResult(NamedTuple):
     """Outcome of :meth:`Trainer.fit`: selected epoch (1-based), its validation accuracy, the per-epoch
@@ -215,22 +54,6 @@ class FitResult(NamedTuple):
     best_val_acc: float
     epochs_run: int
     rows: list
-
-
-class Predictions(NamedTuple):
-    """Test-set predictions of one model.
-
-    Attributes:
-        index: ``[O]`` indices into the source.
-        cat_true, cat_pred: ``[O]`` category ids (``cat_pred`` = ``cat_true`` for a segmenter).
-        labels_true, labels_pred: per cloud ``[N_i]`` global part ids (empty lists for a classifier).
-    """
-
-    index: np.ndarray
-    cat_true: np.ndarray
-    cat_pred: np.ndarray
-    labels_true: list
-    labels_pred: list
 
 
 def _dist_info() -> tuple[bool, int, int]:
@@ -254,21 +77,11 @@ def _seed_of(*parts) -> int:
     return int(np.random.SeedSequence(words).generate_state(1, np.uint32)[0])
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    write_bytes(path, data)
-
-
 def atomic_torch_save(obj, path: Path) -> None:
     """``torch.save`` to a temporary file in the same folder, then rename (never a half-written file)."""
     buf = io.BytesIO()
     torch.save(obj, buf)
-    _atomic_write_bytes(Path(path), buf.getvalue())
-
-
-def _restricted_argmax(logits: Tensor, category: Tensor, mask: Tensor) -> Tensor:
-    """Argmax of ``[B, N, P]`` part logits over the parts of each cloud's category (TF evaluation)."""
-    allowed = mask[category][:, None, :]  # [B, 1, P]
-    return logits.float().masked_fill(~allowed, float("-inf")).argmax(-1)
+    write_bytes(Path(path), buf.getvalue())
 
 
 class Trainer:
@@ -486,7 +299,7 @@ class Trainer:
                 ce = F.cross_entropy(out.logits.float().transpose(1, 2), lab.clamp_min(0), reduction="none")
                 tot += float((ce * valid).sum())
                 nb += int(valid.sum())
-                pred = _restricted_argmax(out.logits, b["category"], self.part_mask)
+                pred = restricted_argmax(out.logits, b["category"], self.part_mask)
                 hits += int(((pred == lab) & valid).sum())
                 count += int(valid.sum())
         return tot / max(1, nb), 100.0 * hits / max(1, count)
@@ -524,7 +337,7 @@ class Trainer:
             c = torch.tensor([cat], device=self.device)
             with torch.autocast(self.device.type, dtype=torch.float16, enabled=self.use_amp):
                 logits = self.net(q[None], c).logits
-            pred = _restricted_argmax(logits, c, self.part_mask)[0]
+            pred = restricted_argmax(logits, c, self.part_mask)[0]
             if self.cfg.eval_points is not None:
                 nn_idx = torch.cat([torch.cdist(chunk, q).argmin(1) for chunk in p.split(4096)])
                 pred = pred[nn_idx]
@@ -598,7 +411,7 @@ class Trainer:
         w = csv.DictWriter(buf, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-        _atomic_write_bytes(self.ckpt_dir / "log.csv", buf.getvalue().encode())
+        write_bytes(self.ckpt_dir / "log.csv", buf.getvalue().encode())
         if self.cfg.plot and (final or (self.cfg.plot_every and len(rows) % self.cfg.plot_every == 0)):
             plot_curves(rows, self.ckpt_dir / "curves.png", title=f"PointNet {self.task}")
 
@@ -667,64 +480,3 @@ class Trainer:
         self.load_best()
         best_val = rows[best[2] - 1]["val_acc"] if best[2] else float("nan")
         return FitResult(int(best[2]), float(best_val), len(rows), rows)
-
-
-def plot_curves(rows: list, path: Path, title: str = "") -> None:
-    """Loss and accuracy per epoch (train and validation) to a PNG, written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    ep = [r["epoch"] for r in rows]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    ax[0].plot(ep, [r["train_loss"] for r in rows], label="train")
-    ax[0].plot(ep, [r["val_loss"] for r in rows], label="val")
-    ax[0].set(xlabel="epoch", ylabel="loss", title=title)
-    ax[1].plot(ep, [r["train_acc"] for r in rows], label="train")
-    ax[1].plot(ep, [r["val_acc"] for r in rows], label="val")
-    ax[1].set(xlabel="epoch", ylabel="accuracy (%)")
-    for a in ax:
-        a.legend()
-        a.grid(alpha=0.3)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16, top=0.9, wspace=0.25)  # tight_layout costs ~1 s
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
-    plt.close(fig)
-    _atomic_write_bytes(Path(path), buf.getvalue())
-
-
-def fold_metrics(space: PartSpace, cls: Predictions | None = None, seg: Predictions | None = None) -> dict:
-    """Metrics of one fold's test predictions (:mod:`bishtorch.metrics`).
-
-    Segmentation accuracy follows the paper: points of the clouds the classifier got right (all clouds when no
-    classifier is given; the segmenter is fed the true category, which equals the predicted one on exactly
-    those clouds).
-    """
-    out: dict = {}
-    C = space.num_categories
-    correct = None
-    if cls is not None:
-        out["cat_acc"] = metrics.categorization_accuracy(cls.cat_pred, cls.cat_true)
-        out["per_category_acc"] = dict(
-            zip(
-                space.categories,
-                metrics.per_category_accuracy(cls.cat_pred, cls.cat_true, C).tolist(),
-                strict=True,
-            )
-        )
-        out["confusion"] = metrics.confusion_matrix(cls.cat_pred, cls.cat_true, C).tolist()
-        out["n_test"] = int(len(cls.index))
-    if seg is not None:
-        if cls is not None:
-            pos = {int(i): k for k, i in enumerate(cls.index)}
-            correct = np.array([cls.cat_pred[pos[int(i)]] == cls.cat_true[pos[int(i)]] for i in seg.index])
-        acc = metrics.segmentation_accuracy(seg.labels_pred, seg.labels_true, correct)
-        out["seg_acc"], out["seg_acc_per_object"] = acc.pooled, acc.per_object
-        out["seg_acc_all_objects"], out["seg_n_objects"] = acc.all_objects, acc.n_objects
-        parts = {c: space.category_parts(c) for c in range(C)}
-        miou = metrics.part_miou(seg.labels_pred, seg.labels_true, seg.cat_true.tolist(), parts)
-        out["instance_miou"], out["class_miou"] = miou.instance, miou.class_
-        out["per_category_miou"] = {space.categories[c]: v for c, v in miou.per_category.items()}
-        out["seg_points"] = int(sum(int((np.asarray(t) >= 0).sum()) for t in seg.labels_true))
-    return out

@@ -18,48 +18,20 @@ weights (T-Nets and shared MLPs) and leaves the fully connected / segmentation h
 
 import dataclasses
 import logging
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 from torch import nn
 
+from baselines.pointnet.config import TrainCfg, TransferCfg
 from baselines.pointnet.data import ArrayCloudSource, ObjectCloudSource
 from baselines.pointnet.model import PointNetCfg
-from baselines.pointnet.trainer import TrainCfg, Trainer
+from baselines.pointnet.trainer import Trainer
 from bishtorch.data.dataset import DataCfg, Fold, ObjectDataset
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TransferCfg", "load_modelnet40", "build_source", "pretrain", "load_trunk"]
-
-
-@dataclass
-class TransferCfg:
-    """Transfer-learning settings.
-
-    Attributes:
-        source: ``"none"`` (plain PointNet), ``"modelnet40"``, ``"procedural"`` or ``"psb"``.
-        modelnet40_path: folder holding the ``ply_data_train*.h5`` files (``modelnet40`` only).
-        per_category: procedural objects per category (hundreds for a real run).
-        seed_offset: procedural source seed = evaluated data seed + this.
-        categories: source categories (procedural: default all four; psb: required, disjoint from the data).
-        psb_root: PSB location for ``"psb"`` (``None``: the default).
-        epochs: pre-training epochs (TF ModelNet40 default 250).
-        val_fraction: share of the source held out for pre-training model selection.
-        reinit: ``"head"`` (copy the encoder only) or ``"none"`` (copy every tensor whose shape matches).
-    """
-
-    source: Literal["none", "modelnet40", "procedural", "psb"] = "none"
-    modelnet40_path: str | None = None
-    per_category: int = 200
-    seed_offset: int = 10_000
-    categories: list[str] | None = None
-    psb_root: str | None = None
-    epochs: int = 250
-    val_fraction: float = 0.05
-    reinit: Literal["head", "none"] = "head"
+__all__ = ["load_modelnet40", "build_source", "pretrain", "load_trunk"]
 
 
 def load_modelnet40(path: str | Path, split: str = "train") -> tuple[np.ndarray, np.ndarray, list[str]]:

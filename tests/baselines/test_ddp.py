@@ -19,8 +19,9 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from baselines.pointnet.config import TrainCfg
 from baselines.pointnet.model import PointNetCfg
-from baselines.pointnet.trainer import TrainCfg, Trainer
+from baselines.pointnet.trainer import Trainer
 from tests.baselines import ToyDataset
 
 TASKS = ("cls", "seg")

@@ -5,6 +5,7 @@ import pytest
 import torch
 from torch import nn
 
+from baselines.pointnet.config import TrainCfg
 from baselines.pointnet.data import (
     ObjectCloudSource,
     PartSpace,
@@ -13,17 +14,18 @@ from baselines.pointnet.data import (
     resample_indices,
     rotate_up,
 )
+from baselines.pointnet.evaluation import restricted_argmax
 from baselines.pointnet.model import (
     PointNetCfg,
-    _PointLinear,
-    build_model,
     PointNetCls,
     PointNetSeg,
     TNet,
+    _PointLinear,
+    build_model,
     feature_transform_regularizer,
     set_bn_momentum,
 )
-from baselines.pointnet.trainer import TrainCfg, _restricted_argmax, bn_momentum_at, lr_at
+from baselines.pointnet.schedules import bn_momentum_at, lr_at
 from tests.baselines import ToyDataset
 from tests.conftest import one_torch_thread
 
@@ -210,10 +212,10 @@ class TestData:
         m = space.mask()
         assert m.tolist() == [[True, True, False, False, False], [False, False, True, True, True]]
 
-    def test_restricted_argmax(self):
+    def testrestricted_argmax(self):
         mask = PartSpace(("a", "b"), (("x",), ("y", "z"))).mask()
         logits = torch.tensor([[[9.0, 1.0, 2.0], [9.0, 3.0, 2.0]]])  # part 0 is best but not of category b
-        assert _restricted_argmax(logits, torch.tensor([1]), mask).tolist() == [[2, 1]]
+        assert restricted_argmax(logits, torch.tensor([1]), mask).tolist() == [[2, 1]]
 
     def test_normalize_and_rotate(self):
         p = np.random.default_rng(0).standard_normal((50, 3)) * 3 + 5

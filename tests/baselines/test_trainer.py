@@ -8,10 +8,12 @@ import pytest
 import torch
 
 from baselines.pointnet import cli
+from baselines.pointnet.config import TrainCfg, TransferCfg
 from baselines.pointnet.data import ObjectCloudSource
+from baselines.pointnet.evaluation import Predictions, fold_metrics
 from baselines.pointnet.model import PointNetCfg, PointNetSeg
-from baselines.pointnet.trainer import Predictions, TrainCfg, Trainer, fold_metrics
-from baselines.pointnet.transfer import TransferCfg, load_modelnet40, load_trunk, pretrain
+from baselines.pointnet.trainer import Trainer
+from baselines.pointnet.transfer import load_modelnet40, load_trunk, pretrain
 from tests.baselines import ToyDataset
 from tests.conftest import one_torch_thread
 
