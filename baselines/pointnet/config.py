@@ -54,8 +54,6 @@ class TrainCfg:
             every epoch). Needs a validation split.
         checkpoint_every: write ``last.pt`` every this many epochs (and always at the last one); more than 1
             when epochs are short (GPU), since a segmenter's checkpoint is ~100 MB.
-        compile: ``torch.compile`` the training step (forward + loss; the backward is compiled with it). Same
-            numerics up to float rounding; pays off for long runs (compiling takes ~1 min per model on CPU).
     """
 
     task: Literal["cls", "seg", "both"] = "both"
@@ -90,7 +88,6 @@ class TrainCfg:
     sync_bn: bool = True
     patience: int | None = None
     checkpoint_every: int = 1
-    compile: bool = False
 
 
 #: Settings that change neither how a model trains nor its test results (only speed, files, display).
@@ -105,7 +102,6 @@ RESULT_NEUTRAL = frozenset(
         "checkpoint_every",
         "eval_batch_size",
         "amp",
-        "compile",
     }
 )
 #: ... plus those that change when training stops or how the test is run, not a checkpoint's trajectory (a

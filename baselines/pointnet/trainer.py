@@ -201,7 +201,6 @@ class Trainer:
         self.steps_per_epoch = len(self.sampler) // self.local_batch
         self.samples_per_epoch = self.steps_per_epoch * self.global_batch
         self.ckpt_dir = Path(cfg.checkpoint_dir) if cfg.checkpoint_dir else None
-        self._step_loss = torch.compile(self.loss) if cfg.compile else self.loss
 
     # ------------------------------------------------------------------ loss / steps
 
@@ -258,7 +257,7 @@ class Trainer:
             batch = self._to(batch)
             self.opt.zero_grad(set_to_none=True)
             with torch.autocast(self.device.type, dtype=torch.float16, enabled=self.use_amp):
-                loss, h, c = self._step_loss(batch)
+                loss, h, c = self.loss(batch)
             self.scaler.scale(loss).backward()
             self.scaler.step(self.opt)
             self.scaler.update()

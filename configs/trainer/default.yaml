@@ -31,4 +31,3 @@ plot_every: 10
 sync_bn: true
 patience: null           # early stopping: epochs without a better validation score (null: run every epoch)
 checkpoint_every: 1      # last.pt every this many epochs (and at the last one)
-compile: false           # torch.compile the training step (pays for long runs; ~1 min per model to compile)

@@ -320,3 +320,20 @@ def test_workers_give_the_same_run_as_one_process(tmp_path):
     assert one["summary"] == two["summary"]
     for a, b in zip(one["folds"], two["folds"], strict=True):
         assert a["key"] == b["key"] and a["metrics"] == b["metrics"] and a["train"] == b["train"]
+
+
+def test_gpu_recipe_runs_tiny_on_cpu(tmp_path):
+    """``trainer=gpu_paper workers=8`` (the paper's recipe on one GPU) at a tiny size on the CPU: the same
+    code path (worker processes, checkpoint_every, AMP ignored off CUDA) and the run-folder format."""
+    out = tmp_path / "gpu"
+    args = ["trainer=gpu_paper", *_TINY_RUN[1:], "trainer.device=cpu", "trainer.epochs=3", "trainer.batch_size=4",
+            "workers=4", f"out_dir={out}"]
+    assert cli.main(args) == 0
+    res = json.loads((out / "results.json").read_text())
+    tr = res["config"]["trainer"]
+    assert (tr["amp"], tr["epochs"], tr["checkpoint_every"], tr["plot_every"]) == (True, 3, 50, 0)  # gpu_paper
+    for k in range(2):
+        for task in ("cls", "seg"):
+            # checkpoint_every=50 > 3 epochs: only the last epoch is written, and the run resumed from it
+            assert torch.load(out / "rep00" / f"fold{k}" / task / "last.pt", weights_only=False)["epoch"] == 3
+    _check_run_folder(out, res, "PointNet")

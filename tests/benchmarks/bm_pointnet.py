@@ -1,19 +1,32 @@
 """PointNet training throughput (samples/s): one Adam step (forward + backward + update), TF widths.
 
 Batch 32 × 2,048 points, classification and part segmentation, on CPU (and CUDA when available, with and
-without float16 autocast). Median over repeats. From the throughput it estimates the wall time of the paper's
-Table III PointNet protocol (10 repetitions × 4 folds × 500 epochs, ~214 training clouds per fold on the
-15-category PSB, 10 % held out for validation) — an estimate, not a measurement.
+without float16 autocast). Three models are timed in the same run, their steps interleaved (so that a change
+in the machine's load hits all of them alike): ``fast`` (``layout="channels_last"``, the default), ``twin``
+(``layout="channels_first"``, its ``[B, C, N]`` twin) and ``before``, the model file of an earlier commit
+(``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read with ``git show``.
+Medians over repeats; the speed-up is ``before`` / ``fast`` step time. From the throughput it estimates the
+wall time of the paper's Table III PointNet protocol (10 repetitions × 4 folds × 500 epochs, ~214 training
+clouds per fold on the 15-category PSB, 10 % held out for validation) — an estimate, not a measurement.
 
 Run: ``python -m tests.benchmarks.bm_pointnet`` (writes ``experiments/benchmarks/pointnet.json``).
 """
 
+import importlib.util
 import json
+import subprocess
+import tempfile
+import time
 
 import torch
 
-from baselines.pointnet.model import PointNetCfg, build_model, feature_transform_regularizer
-from tests.benchmarks.common import time_fn, write_result
+import baselines.pointnet.model as pointnet_model
+from bishtorch.device import synchronize
+from bishtorch.paths import REPO_ROOT
+from tests.benchmarks.common import write_result
+
+#: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
+BEFORE = "eae88ee"
 
 #: Table III on PSB: 285 clouds, 15 categories, 4 folds -> ~214 training clouds, 10 % validation.
 TABLE3 = {
@@ -28,6 +41,21 @@ TABLE3 = {
 }
 
 
+def model_at(rev: str):
+    """``baselines/pointnet/model.py`` as of commit ``rev``, imported as a module (``None`` without git)."""
+    try:
+        src = subprocess.run(["git", "show", f"{rev}:baselines/pointnet/model.py"], cwd=REPO_ROOT,
+                             capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
+        f.write(src)
+    spec = importlib.util.spec_from_file_location(f"pointnet_model_{rev}", f.name)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def make_step(
     task: str,
     device: str,
@@ -36,10 +64,16 @@ def make_step(
     amp: bool = False,
     categories: int = 15,
     parts: int = 60,
+    layout: str = "channels_last",
+    module=None,
 ):
-    """A closure running one training step on fixed random inputs (built here so inputs cannot drift)."""
+    """A closure running one training step on fixed random inputs (built here so inputs cannot drift).
+
+    ``module``: a model module of another commit (:func:`model_at`), whose default settings are used."""
     g = torch.Generator().manual_seed(0)
-    net = build_model(task, PointNetCfg(), categories, parts).to(device).train()
+    mod = module or pointnet_model
+    cfg = mod.PointNetCfg() if module is not None else mod.PointNetCfg(layout=layout)
+    net = mod.build_model(task, cfg, categories, parts).to(device).train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     x = torch.rand(batch, points, 3, generator=g).to(device)
     cat = torch.randint(0, categories, (batch,), generator=g).to(device)
@@ -54,7 +88,7 @@ def make_step(
                 loss = torch.nn.functional.cross_entropy(out.logits.float(), cat)
             else:
                 loss = torch.nn.functional.cross_entropy(out.logits.float().transpose(1, 2), lab)
-            loss = loss + 1e-3 * feature_transform_regularizer(out.feature_transform)
+            loss = loss + 1e-3 * mod.feature_transform_regularizer(out.feature_transform)
         scaler.scale(loss).backward()
         scaler.step(opt)
         scaler.update()
@@ -78,32 +112,61 @@ def table3_estimate(samples_per_s: dict) -> dict:
     }
 
 
-def run(device: str = "cpu", repeats: int = 5, threads: int | None = None) -> dict:
+def interleaved(fns: dict, device, repeats: int) -> dict:
+    """Time each closure ``repeats`` times, round-robin after one warm-up each; seconds per name."""
+    for f in fns.values():
+        f()
+        synchronize(device)
+    times = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            synchronize(device)
+            times[k].append(time.perf_counter() - t0)
+    return times
+
+
+def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, before: str | None = BEFORE,
+        points: int = 2048) -> dict:
     """Measure and write ``pointnet.json``; returns the payload.
 
     Args:
         device: first device (CUDA is added when available and ``device="cpu"``).
-        repeats: timed steps per case (after one warm-up step).
+        repeats: timed steps per model and case (after one warm-up step each).
         threads: ``torch.set_num_threads`` for the CPU runs (``None``: torch's default).
+        before: commit whose model is timed as ``before`` (``None``: skip it).
+        points: points per cloud (the paper's 2,048).
     """
+    import statistics
+
     if threads is not None:
         torch.set_num_threads(threads)
+    old = model_at(before) if before else None
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
-    payload = {"batch": 32, "points": 2048, "what": "one Adam step: forward + backward + update", "runs": {}}
+    payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
+               "before": before if old is not None else None, "runs": {}}
     for dev in devices:
         for amp in [False, True] if torch.device(dev).type == "cuda" else [False]:
             tag = f"{dev}{'-amp' if amp else ''}"
             sps = {}
             for task in ("cls", "seg"):
-                r = time_fn(make_step(task, dev, amp=amp), device=dev, warmup=1, repeats=repeats)
-                sps[task] = 32 / r["median_s"]
+                fns = {"fast": make_step(task, dev, points=points, amp=amp),
+                       "twin": make_step(task, dev, points=points, amp=amp, layout="channels_first")}
+                if old is not None:
+                    fns["before"] = make_step(task, dev, points=points, amp=amp, module=old)
+                times = interleaved(fns, dev, repeats)
+                med = {k: statistics.median(v) for k, v in times.items()}
+                sps[task] = 32 / med["fast"]
                 payload["runs"][f"{tag}/{task}"] = {
-                    "samples_per_s": sps[task],
-                    "median_step_s": r["median_s"],
-                    "iqr_s": r["iqr_s"],
-                    "n": r["n"],
+                    "samples_per_s": {k: 32 / m for k, m in med.items()},
+                    "median_step_s": med,
+                    "speedup_vs_before": med["before"] / med["fast"] if "before" in med else None,
+                    "speedup_vs_twin": med["twin"] / med["fast"],
+                    "times_s": times,
                     "threads": torch.get_num_threads(),
                 }
+                del fns
             payload["runs"][f"{tag}/table3_estimate"] = table3_estimate(sps)
     write_result("pointnet", payload, device=devices[-1])
     return payload
@@ -116,8 +179,12 @@ def main(argv=None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--before", default=BEFORE, help="commit whose model is timed as 'before' ('' to skip)")
+    p.add_argument("--points", type=int, default=2048)
     a = p.parse_args(argv)
-    print(json.dumps(run(a.device, repeats=a.repeats, threads=a.threads), indent=1))
+    res = run(a.device, repeats=a.repeats, threads=a.threads, before=a.before or None, points=a.points)
+    print(json.dumps({k: {kk: vv for kk, vv in v.items() if kk != "times_s"} for k, v in res["runs"].items()},
+                     indent=1))
     return 0
 
 
