@@ -25,6 +25,16 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import (
+    as_tensor,
+    check_finite,
+    check_floating,
+    check_integer,
+    check_range,
+    check_same_device,
+    check_shape,
+)
+
 
 @dataclass
 class LabeledMesh:
@@ -69,6 +79,29 @@ class SurfelCloud:
     radii: Tensor
     labels: Tensor
     label_names: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self):
+        """Checks once at the door: shapes, dtypes, one device, finite values, labels in ``[-1, L)``. Numpy arrays
+        and lists are converted (float32 / int64); anything wrong is an :mod:`bishtorch.errors` error naming the
+        field, the expected and the found."""
+        what = f"SurfelCloud {self.name!r}"
+        self.points = as_tensor(f"{what}.points", self.points, torch.float32)
+        self.normals = as_tensor(f"{what}.normals", self.normals, torch.float32)
+        self.radii = as_tensor(f"{what}.radii", self.radii, torch.float32)
+        self.labels = as_tensor(f"{what}.labels", self.labels, torch.int64)
+        dims: dict = {}
+        check_shape(f"{what}.points", self.points, ("N", 3), dims)
+        check_shape(f"{what}.normals", self.normals, ("N", 3), dims)
+        check_shape(f"{what}.radii", self.radii, ("N",), dims)
+        check_shape(f"{what}.labels", self.labels, ("N",), dims)
+        for n in ("points", "normals", "radii"):
+            check_floating(f"{what}.{n}", getattr(self, n))
+            check_finite(f"{what}.{n}", getattr(self, n))
+        check_integer(f"{what}.labels", self.labels)
+        check_same_device({n: getattr(self, n) for n in ("points", "normals", "radii", "labels")})
+        check_range(f"{what}.radii", self.radii, low=0.0)
+        self.label_names = tuple(self.label_names)
+        check_range(f"{what}.labels", self.labels, low=-1, high=len(self.label_names) - 1 if self.label_names else None)
 
     def __len__(self) -> int:
         return int(self.points.shape[0])

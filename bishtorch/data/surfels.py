@@ -15,6 +15,7 @@ import torch
 import trimesh
 from scipy.spatial import cKDTree
 
+from bishtorch.errors import InputError
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
 
@@ -137,6 +138,8 @@ def mesh_to_surfels(mesh: LabeledMesh, cfg: SurfelCfg = SurfelCfg()) -> SurfelCl
         raise ValueError(f"{mesh.source or mesh.name}: non-finite vertex coordinates")
     vertices = scale_mesh(mesh.vertices, cfg.half_diagonal_m)
     tm = trimesh.Trimesh(vertices, mesh.faces, process=False)
+    if not tm.area > 0:
+        raise InputError(f"{mesh.source or mesh.name}: every face has zero area (a degenerate mesh has no surface)")
     n_labels = len(mesh.label_names)
     if cfg.method == "vertices":
         used = np.unique(mesh.faces)                              # unreferenced vertices carry no label

@@ -5,8 +5,10 @@ Every error names the file and what is wrong (:class:`MeshFormatError`); nothing
 
 import numpy as np
 
+from bishtorch.errors import FileFormatError
 
-class MeshFormatError(ValueError):
+
+class MeshFormatError(FileFormatError):
     """A mesh or label file is malformed; the message names the file and the problem."""
 
     def __init__(self, path: str, problem: str):
@@ -50,7 +52,7 @@ def parse_off(data: bytes | str, path: str = "<off>") -> tuple[np.ndarray, np.nd
         raise MeshFormatError(path, f"bad counts line {' '.join(head)!r} (expected 'nV nF nE')") from None
     if n_v <= 0 or n_f <= 0:
         raise MeshFormatError(path, f"empty mesh ({n_v} vertices, {n_f} faces)")
-    if len(body) < n_v + n_f:
+    if n_v + n_f > len(body):  # also a huge count: never allocated
         raise MeshFormatError(
             path, f"truncated: header announces {n_v} vertices + {n_f} faces, file has {len(body)} data lines")
     try:
@@ -88,7 +90,7 @@ def _parse_off_fast(text: str) -> tuple[np.ndarray, np.ndarray] | None:
         int(tok[2])
     except ValueError:
         return None
-    if n_v <= 0 or n_f <= 0:
+    if n_v <= 0 or n_f <= 0 or 3 * n_v + 4 * n_f > len(tok[3]):  # more numbers than characters: truncated
         return None
     rest = tok[3].split(None, 3 * n_v + 4 * n_f)
     if len(rest) < 3 * n_v + 4 * n_f:

@@ -1,0 +1,100 @@
+"""Checks at the doors of the public API (as kornia's ``KORNIA_CHECK_SHAPE``): shape, dtype, device and finite
+values, each failing with an :mod:`bishtorch.errors` error that names the argument, the expected and the found.
+
+Shapes are written as sequences of sizes and names: an ``int`` must match, a name (``"N"``) binds on first use
+and must then match everywhere in the same ``dims`` dict, ``"*"`` matches any number of leading axes.
+
+Example:
+    >>> import torch
+    >>> dims = {}
+    >>> check_shape("points", torch.zeros(5, 3), ("N", 3), dims)
+    >>> check_shape("labels", torch.zeros(4), ("N",), dims)
+    Traceback (most recent call last):
+    ...
+    bishtorch.errors.InputError: labels: expected shape [N=5], got [4]
+"""
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from bishtorch.errors import InputError, InputTypeError
+
+__all__ = ["as_tensor", "check_shape", "check_floating", "check_integer", "check_finite", "check_same_device",
+           "check_range"]
+
+
+def _fmt(shape: Sequence, dims: dict) -> str:
+    return "[" + ", ".join(f"{d}={dims[d]}" if isinstance(d, str) and d in dims and d != "*" else str(d)
+                           for d in shape) + "]"
+
+
+def as_tensor(name: str, x, dtype: torch.dtype | None = None) -> Tensor:
+    """``x`` as a tensor: tensors pass through, numpy arrays and nested lists of numbers are converted
+    (``dtype`` for the conversion only); anything else is an :class:`InputTypeError`."""
+    if isinstance(x, Tensor):
+        return x
+    if isinstance(x, np.ndarray | list | tuple):
+        try:
+            arr = np.asarray(x)
+        except ValueError as e:  # ragged lists
+            raise InputTypeError(f"{name}: expected a tensor or an array of numbers, got a ragged sequence") from e
+        if arr.dtype.kind not in "biuf":
+            raise InputTypeError(f"{name}: expected numbers, got an array of dtype {arr.dtype}")
+        return torch.as_tensor(arr, dtype=dtype)
+    raise InputTypeError(f"{name}: expected a torch.Tensor (or numpy array), got {type(x).__name__}")
+
+
+def check_shape(name: str, x: Tensor, shape: Sequence, dims: dict | None = None) -> None:
+    """``x.shape`` against ``shape`` (ints, names bound in ``dims``, a leading ``"*"``)."""
+    dims = {} if dims is None else dims
+    shape = tuple(shape)
+    lead = shape[:1] == ("*",)
+    want = shape[1:] if lead else shape
+    got = tuple(x.shape)
+    if (len(got) < len(want)) if lead else (len(got) != len(want)):
+        raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+    tail = got[len(got) - len(want):]
+    for d, g in zip(want, tail, strict=True):
+        if isinstance(d, int):
+            if d != g:
+                raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+        elif d in dims and dims[d] != g:
+            raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+        else:
+            dims.setdefault(d, g)
+
+
+def check_floating(name: str, x: Tensor) -> None:
+    if not x.is_floating_point():
+        raise InputTypeError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
+
+
+def check_integer(name: str, x: Tensor) -> None:
+    if x.is_floating_point() or x.is_complex() or x.dtype == torch.bool:
+        raise InputTypeError(f"{name}: expected an integer tensor, got dtype {x.dtype}")
+
+
+def check_finite(name: str, x: Tensor) -> None:
+    if x.numel() and not bool(torch.isfinite(x).all()):
+        bad = int((~torch.isfinite(x)).sum())
+        raise InputError(f"{name}: {bad} of {x.numel()} values are NaN or infinite")
+
+
+def check_range(name: str, x: Tensor, low=None, high=None) -> None:
+    """``low <= x <= high`` elementwise (either bound optional)."""
+    if not x.numel():
+        return
+    lo, hi = x.min().item(), x.max().item()
+    if (low is not None and lo < low) or (high is not None and hi > high):
+        rng = f"[{'-inf' if low is None else low}, {'inf' if high is None else high}]"
+        raise InputError(f"{name}: values must lie in {rng}, found [{lo}, {hi}]")
+
+
+def check_same_device(names_and_tensors: dict[str, Tensor]) -> None:
+    devices = {n: t.device for n, t in names_and_tensors.items()}
+    if len(set(devices.values())) > 1:
+        found = ", ".join(f"{n} on {d}" for n, d in devices.items())
+        raise InputError(f"tensors must be on one device, found {found}")
