@@ -29,7 +29,7 @@ want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "[setup] installing bishtorch and its pinned dependencies into .venv"
   .venv/bin/python -m pip install -q --no-cache-dir --upgrade pip
-  .venv/bin/python -m pip install -q --no-cache-dir -e ".[dev]"
+  .venv/bin/python -m pip install -q --no-cache-dir -e ".[dev,cluster]"
   echo "$want" > "$stamp"
 fi
 echo "[setup] ready: $(.venv/bin/python -c 'import torch, bishtorch; print("torch", torch.__version__, "bishtorch", bishtorch.__version__)')"
