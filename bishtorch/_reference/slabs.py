@@ -1,7 +1,9 @@
 """Slow, literal twin of :mod:`bishtorch.ops.slabs` (fidelity mode): the prose of spec section 5 with
 Python lists and dicts, one image at a time.
 
-Persistences are doubles (``FLT_MAX`` stands for "+inf"); see :mod:`bishtorch.ops.slabs` on why.
+Persistences are float32, as the released code computes and stores them (``FLT_MAX`` stands for "+inf"):
+``np.sqrt(np.float32(w)) * np.float32(d)``. ``precision="float64"`` compares doubles instead (what
+:mod:`bishtorch.ops.slabs` did before; it differs from the released code on 2 of 4,080 PSB cuts).
 """
 
 import math
@@ -24,7 +26,7 @@ def _rep_row(rows: list[set[int]], start: int, end: int) -> int:
     return r
 
 
-def _merge(nodes: list[dict], idx: int, rows: list[set[int]], lines: list) -> None:
+def _merge(nodes: list[dict], idx: int, rows: list[set[int]], lines: list, f32: bool = True) -> None:
     """One greedy merge of node ``idx`` into a neighbour, quirks included (spec section 5.2 items 2-6)."""
     n = len(nodes)
 
@@ -49,7 +51,10 @@ def _merge(nodes: list[dict], idx: int, rows: list[set[int]], lines: list) -> No
     def pers(a, b):
         ra, rb = nodes[a]["rep"], nodes[b]["rep"]
         d = row_distance_naive(lines[ra], lines[rb])
-        return math.sqrt(abs(ra - rb + 1)) * d  # "+1" inside the abs, as in the source; double
+        w = abs(ra - rb + 1)  # "+1" inside the abs, as in the source
+        if f32:  # float32, as the source
+            return float(np.sqrt(np.float32(w)) * np.float32(d))
+        return math.sqrt(w) * d
 
     nd = nodes[idx]
     into_up = nd["up"] < nd["down"]
@@ -93,12 +98,17 @@ def _pick(nodes: list[dict]):
     return idx
 
 
-def cut_slabs_naive(sil, K: int, min_lines: int = MIN_LINES) -> list[tuple[int, int, int]]:
+def cut_slabs_naive(sil, K: int, min_lines: int = MIN_LINES, precision: str = "float32") -> list[tuple[int, int, int]]:
     """Horizontal slabs of one bool silhouette ``[H, W]``, as the released code cuts them.
+
+    ``precision``: of the persistences, ``"float32"`` (the released code) or ``"float64"``.
 
     Returns:
         ``(start, end, rep)`` per slab, top to bottom (possibly empty).
     """
+    if precision not in ("float32", "float64"):
+        raise ValueError(f"cut_slabs_naive: precision must be float32 or float64, got {precision!r}")
+    f32 = precision == "float32"
     sil = np.asarray(sil, dtype=bool)
     lines = [sil[r] for r in range(sil.shape[0])]
     rows = [columns(r) for r in lines]
@@ -124,11 +134,11 @@ def cut_slabs_naive(sil, K: int, min_lines: int = MIN_LINES) -> list[tuple[int, 
         idx = _pick(nodes)
         if idx is None:  # every alive node at +inf: the C++ loops forever here
             break
-        _merge(nodes, idx, rows, lines)
+        _merge(nodes, idx, rows, lines, f32)
         alive -= 1
 
     nodes = [dict(nd, merged=False) for nd in nodes if not nd["merged"]]
     for i in sorted(range(len(nodes)), key=lambda i: nodes[i]["minp"]):
         if not nodes[i]["merged"] and nodes[i]["height"] <= min_lines:
-            _merge(nodes, i, rows, lines)
+            _merge(nodes, i, rows, lines, f32)
     return [(nd["start"], nd["end"], nd["rep"]) for nd in nodes if not nd["merged"]]

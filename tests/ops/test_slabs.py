@@ -189,8 +189,8 @@ class TestCutSlabs:
 
 def test_prepare_consecutive_distances_equal_torch():
     """The run-based consecutive-row distances of the fast path equal the dense torch ones."""
+    from bishtorch.ops._slab_rows import _prepare
     from bishtorch.ops.hausdorff import RowFeatures, feature_distance, row_features
-    from bishtorch.ops.slabs import _prepare
 
     sil = blob_batch(3, 64, 64, seed=11)
     sil[0, 20:23] = False  # empty rows
@@ -277,7 +277,7 @@ def runs_of(row: np.ndarray) -> tuple[list[int], list[int]]:
 def test_row_distance_matches_naive(W):
     """Run-based row distance (single-run closed form, single vs multi, aligned, general) vs brute force."""
     from bishtorch._reference.hausdorff import row_distance_naive
-    from bishtorch.ops.slabs import _Image
+    from bishtorch.ops._slab_rows import _Image
 
     rng = np.random.default_rng(W)
     for _ in range(400 if W < 100 else 150):
@@ -316,10 +316,13 @@ def test_random_matches_naive(seed):
             assert as_list(v) == cut_slabs_naive(x.T, K), (seed, i, K, "v")
 
 
-def test_fast_fidelity_equals_generic():
-    """The specialised fidelity loop equals the generic (clean / fidelity) agglomeration run in
-    fidelity mode, on render-like 256 x 256 silhouettes and on the random set, K in 1, 5, 10."""
-    from bishtorch.ops.slabs import _cut_fidelity, _cut_image, _prepare
+def test_numba_equals_generic():
+    """The numba kernel equals the Python path's generic agglomeration (:func:`_cut_image`), in both modes, on
+    render-like 256 x 256 silhouettes and on the random set, K in 1, 5, 10."""
+    pytest.importorskip("numba")
+    from bishtorch.ops._slab_merge import _cut_image
+    from bishtorch.ops._slab_rows import _prepare
+    from bishtorch.ops.slabs import _cut_numba
 
     sils = list(blob_batch(6, seed=21)) + random_set(4, 80)
     for x in sils:
@@ -327,10 +330,11 @@ def test_fast_fidelity_equals_generic():
             fg = np.ascontiguousarray(y, dtype=bool)[None].copy()
             fg[..., 0] = fg[..., -1] = False
             for K in (1, 5, 10):
-                (img, consec, keys, kval), = _prepare(fg)
-                fast = _cut_fidelity(img, keys, list(kval), K, 8)
-                (img, consec, keys, kval), = _prepare(fg)
-                assert fast == _cut_image(img, consec, K, False, 8)
+                for mode in ("fidelity", "clean"):
+                    n, se = _cut_numba(fg, K, mode, 8)
+                    fast = [tuple(t) for t in se[0, :, :int(n[0])].T.tolist()]
+                    (img, consec, _, _), = _prepare(fg)
+                    assert fast == _cut_image(img, consec, K, mode == "clean", 8), (mode, K)
 
 
 # sha256 (first 16 hex digits) of the clean-mode slabs of random_set(2024, 300), both directions,
@@ -371,3 +375,80 @@ def test_gc_state_restored():
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+# ----------------------------------------------------------------------------------------------------
+# Backends: the numba kernel and the Python path give the same slabs (and the naive twin's)
+# ----------------------------------------------------------------------------------------------------
+
+BACKENDS = ["numba", "python"]
+
+
+def _all_lists(s) -> list[list[tuple[int, int, int]]]:
+    return [as_list(s, i) for i in range(s.n.shape[0])]
+
+
+@pytest.mark.parametrize("mode", ["fidelity", "clean"])
+@pytest.mark.parametrize("seed", [5, 6])
+def test_numba_equals_python(mode, seed):
+    """Random and adversarial silhouettes (seeded; ``hypothesis`` is not a dependency), both directions,
+    K in 1, 5, 10: the numba kernel and the Python path agree field by field."""
+    pytest.importorskip("numba")
+    sils = random_set(seed, 150)
+    for x in sils + list(blob_batch(4, 128, 128, seed=seed)):
+        for K in (1, 5, 10):
+            a = cut_slabs_hv(x, K, mode, backend="numba")
+            b = cut_slabs_hv(x, K, mode, backend="python")
+            for sa, sb in zip(a, b, strict=True):
+                assert all(torch.equal(p, q) for p, q in zip(sa, sb, strict=True)), (seed, K, x.shape)
+
+
+def test_numba_batch_matches_naive():
+    """One batched numba call over render-like images equals the naive twin image by image."""
+    pytest.importorskip("numba")
+    sil = blob_batch(6, 96, 96, seed=31)
+    for K in (5, 10):
+        h, v = cut_slabs_hv(sil, K, backend="numba")
+        for i in range(len(sil)):
+            assert as_list(h, i) == cut_slabs_naive(sil[i], K)
+            assert as_list(v, i) == cut_slabs_naive(sil[i].T, K)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_golden_slabs_per_backend(golden_root, backend):
+    """Every image of the golden ``slabs`` set, K = 5 and 10, h and v, with each backend."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    from bishtorch.golden.slabs import slab_mismatch, slabs_from_npz
+
+    path = golden_root / "slabs" / "slabs.npz"
+    if not path.is_file():
+        pytest.skip(f"no {path}")
+    z = np.load(path)
+    sil = z["sil"]
+    for K in (5, 10):
+        for d, img in (("h", sil), ("v", sil.transpose(0, 2, 1))):
+            bad = slab_mismatch(cut_slabs(img, K, backend=backend), slabs_from_npz(z, f"K{K}", d))
+            assert not bad.any(), f"K={K} {d}: {z['names'][bad]}"
+
+
+def test_backend_exception():
+    with pytest.raises(ValueError):
+        cut_slabs(np.zeros((8, 8), dtype=bool), 5, backend="nope")
+
+
+def test_naive_precision_exception():
+    with pytest.raises(ValueError):
+        cut_slabs_naive(np.zeros((8, 8), dtype=bool), 5, precision="half")
+
+
+def test_float32_persistence_is_the_float32_product():
+    """The Python path's float32 persistence is numpy's float32 ``sqrt(w) * d`` for every weight of a
+    256-row image and every distance up to 255 (the exact double product rounded once)."""
+    from bishtorch.ops._slab_merge import _sqrt_table, persistence
+
+    sq = _sqrt_table(256, True)
+    for w in range(258):
+        ref = np.sqrt(np.float32(w)) * np.arange(256, dtype=np.float32)
+        got = np.array([persistence(sq[w], d, True) for d in range(256)])
+        assert (got == ref.astype(np.float64)).all(), w
