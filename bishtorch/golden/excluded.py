@@ -20,6 +20,7 @@ import torch
 from bishtorch.golden.common import GoldenSetResult
 from bishtorch.golden.transfer import recut_and_backtrack
 from bishtorch.ops.confidence import confidence_weights
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.ops.transfer import pixel_map, transfer_labels
 
 
@@ -31,9 +32,9 @@ def check_set(set_dir: Path, mode: str = "fidelity", device="cpu") -> GoldenSetR
     dlab = torch.as_tensor(d["data_lab"], device=device).long()
     details, ok_n, worst = [], 0, ""
     th, tv, dh, dv, ph, pv, ch, cv = recut_and_backtrack(tsil, dlab >= 0, mode)
-    pm = pixel_map(th, tv, dh, dv, ph, pv, *tsil.shape[1:])
+    pm = pixel_map(SlabsHV(th, tv), SlabsHV(dh, dv), HV(ph, pv), *tsil.shape[1:])
     lab = transfer_labels(tsil, dlab, pm, mode)
-    conf = confidence_weights(th, tv, dh, dv, ph, pv, ch, cv, mode)
+    conf = confidence_weights(SlabsHV(th, tv), SlabsHV(dh, dv), HV(ph, pv), HV(ch, cv), mode)
     for i in range(n):
         problems = []
         valid = set(torch.unique(dlab[i]).tolist()) | {-1}

@@ -17,7 +17,7 @@ import torch
 
 from bishtorch.golden.common import GoldenSetResult
 from bishtorch.ops.image_distance import image_distance
-from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.ops.slabs import SlabsHV, cut_slabs_hv
 from bishtorch.ops.smoothing import smooth_labels
 from bishtorch.ops.votes import vote_labels
 from bishtorch.pipeline.match import argmin_first, select_slabs
@@ -51,7 +51,7 @@ def run_cloud(d, mode: str = "fidelity", device="cpu", source: str = "chain") ->
         rank = torch.as_tensor(np.argsort(np.argsort(d["data_names"], kind="stable")), device=device)
     match = argmin_first(D, rank)                    # ties: first in the given rank
     mh, mv = select_slabs(dh, match), select_slabs(dv, match)
-    res = transfer_and_vote(pts, index, th, tv, mh, mv, data_lab[match], L, mode, order)
+    res = transfer_and_vote(pts, index, SlabsHV(th, tv), SlabsHV(mh, mv), data_lab[match], L, mode, order)
     return {"D": D, "match": match, "transferred": res.transferred, "P": res.P, "w": res.w,
             "labels_voted": res.labels_voted, "labels_final": fuse(pts, res, L, "knn", mode), "notes": []}
 

@@ -15,7 +15,7 @@ import torch
 
 from bishtorch.golden.common import GoldenSetResult
 from bishtorch.ops.confidence import confidence_weights
-from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.ops.slabs import HV, SlabsHV, cut_slabs_hv
 from bishtorch.ops.transfer import pixel_map, transfer_labels
 from bishtorch.pipeline.match import matched_pairs
 from bishtorch.structures import Slabs
@@ -49,9 +49,9 @@ def recut_and_backtrack(test_sil, data_sil, mode: str):
 def run_case_arrays(test_sil, data_lab, th, tv, dh, dv, ph, pv, ch, cv, mode: str):
     """Transfer + confidence for a batch of cases; returns ``(labels, P, w)``."""
     V, H, W = test_sil.shape
-    pm = pixel_map(th, tv, dh, dv, ph, pv, H, W)
+    pm = pixel_map(SlabsHV(th, tv), SlabsHV(dh, dv), HV(ph, pv), H, W)
     lab = transfer_labels(test_sil, data_lab, pm, mode)
-    conf = confidence_weights(th, tv, dh, dv, ph, pv, ch, cv, mode)
+    conf = confidence_weights(SlabsHV(th, tv), SlabsHV(dh, dv), HV(ph, pv), HV(ch, cv), mode)
     return lab, conf.P, conf.w
 
 

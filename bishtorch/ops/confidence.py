@@ -25,6 +25,7 @@ from torch import Tensor
 
 from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.hausdorff import BIG, RowFeatures, row_features
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.structures import Slabs
 
 MODES = ("fidelity", "clean")
@@ -154,46 +155,42 @@ def penalty_map(
 
 
 def confidence_weights(
-    test_h: Slabs,
-    test_v: Slabs,
-    data_h: Slabs,
-    data_v: Slabs,
-    pairs_h: Tensor,
-    pairs_v: Tensor,
-    cost_h: Tensor,
-    cost_v: Tensor,
+    test: SlabsHV,
+    data: SlabsHV,
+    pairs: HV[Tensor],
+    cost: HV[Tensor],
     mode: str = "fidelity",
     sigma: float = 150.0,
     H: int | None = None,
-    C_h: Tensor | None = None,
-    C_v: Tensor | None = None,
+    C: HV[Tensor] | None = None,
 ) -> Confidence:
     """Confidence maps of the transferred labels, batched over views.
 
     Args:
-        test_h, test_v: test slabs ``[V, Kt]`` fields.
-        data_h, data_v: matched dataset slabs ``[V, Kd]`` fields.
-        pairs_h, pairs_v: ``[V, P, 2]`` back-tracked pairs (code's order, ``-1`` padded).
-        cost_h, cost_v: ``[V]`` DP costs.
+        test: test slabs ``[V, Kt]`` fields, both directions.
+        data: matched dataset slabs ``[V, Kd]`` fields, both directions.
+        pairs: ``[V, P, 2]`` back-tracked pairs of both directions (code's order, ``-1`` padded).
+        cost: ``[V]`` DP costs of both directions.
         mode: ``"fidelity"`` (the code's map) or ``"clean"`` (``P = 0``, ``w = 1``).
         sigma: scale of ``w = exp(-P^2 / sigma^2)``.
         H: image height (defaults to the line width, i.e. square images).
-        C_h, C_v: optional ``[V, Kt, Kd]`` slab cost matrices of both directions (computed when omitted).
+        C: optional ``[V, Kt, Kd]`` slab cost matrices of both directions (computed when omitted).
 
     Returns:
         :class:`Confidence` with ``P``, ``w`` of shape ``[V, H, W]`` float32.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    V, _, W = test_h.line.shape
+    V, _, W = test.h.line.shape
     H = W if H is None else H
     if mode == "clean":
-        z = torch.zeros(V, H, W, dtype=torch.float32, device=test_h.line.device)
+        z = torch.zeros(V, H, W, dtype=torch.float32, device=test.h.line.device)
         return Confidence(z, torch.ones_like(z))
     if H != W:
         raise ValueError("fidelity confidence map adds maps in mixed coordinates: needs square images")
-    th, rh = penalty_rows(test_h, data_h, pairs_h, cost_h, False, C_h)
-    tv, rv = penalty_rows(test_v, data_v, pairs_v, cost_v, True, C_v)
+    Ch, Cv = C if C is not None else (None, None)
+    th, rh = penalty_rows(test.h, data.h, pairs.h, cost.h, False, Ch)
+    tv, rv = penalty_rows(test.v, data.v, pairs.v, cost.v, True, Cv)
     # map row s is th[rh[s]] + tv[rv[s]]: compute P and w once per run of equal (rh, rv) rows, then copy rows
     R = th.shape[1]
     code = rh * R + rv  # [V, S]

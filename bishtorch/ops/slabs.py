@@ -35,7 +35,7 @@ Modes:
 """
 
 import importlib.util
-from typing import NamedTuple
+from typing import Generic, NamedTuple, TypeVar
 
 import numpy as np
 import torch
@@ -49,6 +49,21 @@ MIN_LINES = 8
 MODES = ("fidelity", "clean")
 BACKENDS = ("auto", "numba", "python")
 HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+
+
+T = TypeVar("T")
+
+
+class HV(NamedTuple, Generic[T]):
+    """A horizontal and a vertical value of the same views (back-tracked pairs, DP costs, cost matrices).
+
+    Attributes:
+        h: the value of the horizontal analysis (rows).
+        v: the value of the vertical analysis (columns, the transposed images).
+    """
+
+    h: T
+    v: T
 
 
 class SlabsHV(NamedTuple):

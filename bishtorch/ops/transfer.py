@@ -32,6 +32,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.ops._backend import to_numpy, use_numba
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.structures import Slabs
 
 MODES = ("fidelity", "clean")
@@ -113,28 +114,19 @@ def axis_map(test: Slabs, data: Slabs, pairs: Tensor, size: int) -> Tensor:
     return torch.where(covered, mapped, -1)
 
 
-def pixel_map(
-    test_h: Slabs,
-    test_v: Slabs,
-    data_h: Slabs,
-    data_v: Slabs,
-    pairs_h: Tensor,
-    pairs_v: Tensor,
-    H: int,
-    W: int,
-) -> PixelMap:
+def pixel_map(test: SlabsHV, data: SlabsHV, pairs: HV[Tensor], H: int, W: int) -> PixelMap:
     """Row and column maps of the separable warp (bish_spec.md 8.1), batched over views.
 
     Args:
-        test_h, test_v: test slabs, ``[V, Kt]`` fields (v ranges are columns of the test image).
-        data_h, data_v: slabs of each view's matched dataset image, ``[V, Kd]`` fields.
-        pairs_h, pairs_v: ``[V, P, 2]`` back-tracked pairs, ``-1`` padded.
+        test: test slabs, ``[V, Kt]`` fields (v ranges are columns of the test image).
+        data: slabs of each view's matched dataset image, ``[V, Kd]`` fields.
+        pairs: ``[V, P, 2]`` back-tracked pairs of both directions, ``-1`` padded.
         H, W: image size.
 
     Returns:
         :class:`PixelMap` with ``rowmap [V, H]`` and ``colmap [V, W]``.
     """
-    return PixelMap(axis_map(test_h, data_h, pairs_h, H), axis_map(test_v, data_v, pairs_v, W))
+    return PixelMap(axis_map(test.h, data.h, pairs.h, H), axis_map(test.v, data.v, pairs.v, W))
 
 
 @lru_cache(maxsize=8)

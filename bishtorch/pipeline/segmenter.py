@@ -13,7 +13,7 @@ from torch import Tensor
 
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slab_dp import INF_COST
-from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.ops.slabs import SlabsHV, cut_slabs_hv
 from bishtorch.pipeline.bank import BankCfg, ImageBank
 from bishtorch.pipeline.match import argmin_first, category_scores, select_slabs
 from bishtorch.pipeline.render import RenderCfg, render_views
@@ -182,11 +182,11 @@ class BishSegmenter:
         matches[vid] = images[local[vid]]
         dist[vid] = D[vid, local[vid]]
         T = b * V + vid
-        th, tv = select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T)
-        mh, mv = select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid])
+        th = SlabsHV(select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T))
+        mh = SlabsHV(select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid]))
         pts = cloud.points.to(D.device)
         index = test.index[b] if n_valid == V else test.index[b].index_select(0, vid)   # a view, not a copy
-        res = transfer_and_vote(pts, index, th, tv, mh, mv, bank.labels.index_select(0, matches[vid]), L, cfg.mode,
+        res = transfer_and_vote(pts, index, th, mh, bank.labels.index_select(0, matches[vid]), L, cfg.mode,
                                 order=vote_order(dist[vid]))
         final = fuse(pts, res, L, cfg.fusion, cfg.mode, cfg.graphcut_k, cfg.graphcut_lambda)
         lab = res.labels_voted

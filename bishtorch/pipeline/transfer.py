@@ -13,11 +13,11 @@ from torch import Tensor
 
 from bishtorch.ops.confidence import confidence_weights, slab_cost_matrix
 from bishtorch.ops.graphcut import graphcut_labels
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.ops.smoothing import smooth_labels
 from bishtorch.ops.transfer import pixel_map, transfer_labels
 from bishtorch.ops.votes import Votes, vote_labels
 from bishtorch.pipeline.match import matched_pairs
-from bishtorch.structures import Slabs
 
 
 class TransferResult(NamedTuple):
@@ -39,29 +39,27 @@ class TransferResult(NamedTuple):
     w: Tensor
 
 
-def transfer_and_vote(points: Tensor, index: Tensor, test_h: Slabs, test_v: Slabs, match_h: Slabs, match_v: Slabs,
-                      match_labels: Tensor, num_labels: int, mode: str = "fidelity",
-                      order: Tensor | None = None) -> TransferResult:
+def transfer_and_vote(points: Tensor, index: Tensor, test: SlabsHV, match: SlabsHV, match_labels: Tensor,
+                      num_labels: int, mode: str = "fidelity", order: Tensor | None = None) -> TransferResult:
     """Transfer labels from the matched bank views and vote on the points.
 
     Args:
         points: ``[N, 3]`` test cloud.
         index: ``[V, H, W]`` test index images (-1 background).
-        test_h, test_v: test slabs ``[V, K_t]`` of both directions.
-        match_h, match_v: slabs ``[V, K_d]`` of the bank view matched by each test view.
+        test: test slabs ``[V, K_t]`` of both directions.
+        match: slabs ``[V, K_d]`` of the bank view matched by each test view, both directions.
         match_labels: ``[V, H, W]`` label images of those bank views (-1 background).
         num_labels: ``L`` labels of the category.
         mode: ``"fidelity"`` or ``"clean"``.
         order: ``[V]`` order in which the views vote (ties in the arg-max go to the first-voted label);
             default: view order.
     """
-    Ch, Cv = slab_cost_matrix(test_h, match_h), slab_cost_matrix(test_v, match_v)   # shared by DP and weights
-    ph, ch = matched_pairs(test_h, match_h, Ch)
-    pv, cv = matched_pairs(test_v, match_v, Cv)
+    C = HV(*(slab_cost_matrix(t, m) for t, m in zip(test, match, strict=True)))   # shared by DP and weights
+    (ph, ch), (pv, cv) = (matched_pairs(t, m, c) for t, m, c in zip(test, match, C, strict=True))
     H, W = index.shape[1:]
-    pm = pixel_map(test_h, test_v, match_h, match_v, ph, pv, H, W)
+    pm = pixel_map(test, match, HV(ph, pv), H, W)
     transferred = transfer_labels(index >= 0, match_labels, pm, mode)
-    conf = confidence_weights(test_h, test_v, match_h, match_v, ph, pv, ch, cv, mode, C_h=Ch, C_v=Cv)
+    conf = confidence_weights(test, match, HV(ph, pv), HV(ch, cv), mode, C=C)
     lab, votes, voted = vote_labels(points, index, transferred, conf.w, num_labels, order, mode)
     return TransferResult(lab, votes, voted, transferred, conf.P, conf.w)
 

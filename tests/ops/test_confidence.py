@@ -9,6 +9,7 @@ from bishtorch._reference.hausdorff import row_distance_naive
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive, slab_dp_naive
 from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.confidence import confidence_weights, penalty_map, slab_cost_matrix
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.ops.transfer import pairs_to_tensor
 from bishtorch.structures import Slabs
 
@@ -69,14 +70,10 @@ class TestConfidenceWeights:
         th, tv, dh, dv, ph, pv, ch, cv = _case(5, start0=start0)
         to = lambda s: Slabs(*(x.to(device) for x in s))  # noqa: E731
         got = confidence_weights(
-            to(th),
-            to(tv),
-            to(dh),
-            to(dv),
-            pairs_to_tensor(ph, device),
-            pairs_to_tensor(pv, device),
-            ch.to(device),
-            cv.to(device),
+            SlabsHV(to(th), to(tv)),
+            SlabsHV(to(dh), to(dv)),
+            HV(pairs_to_tensor(ph, device), pairs_to_tensor(pv, device)),
+            HV(ch.to(device), cv.to(device)),
         )
         for v in range(3):
             P, w = confidence_naive(
@@ -111,7 +108,10 @@ class TestConfidenceWeights:
         dh, dv = slabs_from_npz(d, "data", "h", idx), slabs_from_npz(d, "data", "v", idx)
         ph, pv = torch.as_tensor(d["pairs_h"][idx]).long(), torch.as_tensor(d["pairs_v"][idx]).long()
         got = confidence_weights(
-            th, tv, dh, dv, ph, pv, torch.as_tensor(d["cost_h"][idx]), torch.as_tensor(d["cost_v"][idx])
+            SlabsHV(th, tv),
+            SlabsHV(dh, dv),
+            HV(ph, pv),
+            HV(torch.as_tensor(d["cost_h"][idx]), torch.as_tensor(d["cost_v"][idx])),
         )
         for k, i in enumerate(idx):
             lh = [tuple(p) for p in d["pairs_h"][i][: d["pairs_h_len"][i]].tolist()]
@@ -132,33 +132,35 @@ class TestConfidenceWeights:
 
     def test_clean_is_uniform(self):
         th, tv, dh, dv, ph, pv, ch, cv = _case(7)
-        c = confidence_weights(th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv, mode="clean")
+        c = confidence_weights(
+            SlabsHV(th, tv), SlabsHV(dh, dv), HV(pairs_to_tensor(ph), pairs_to_tensor(pv)), HV(ch, cv), mode="clean"
+        )
         assert c.w.shape == (3, 20, 20) and bool((c.w == 1).all()) and bool((c.P == 0).all())
 
     def test_batch_equals_loop(self):
         th, tv, dh, dv, ph, pv, ch, cv = _case(8)
-        full = confidence_weights(th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv)
+        full = confidence_weights(
+            SlabsHV(th, tv), SlabsHV(dh, dv), HV(pairs_to_tensor(ph), pairs_to_tensor(pv)), HV(ch, cv)
+        )
         for v in range(3):
 
             def sel(s, v=v):
                 return Slabs(*(x[v : v + 1] for x in s))
 
             one = confidence_weights(
-                sel(th),
-                sel(tv),
-                sel(dh),
-                sel(dv),
-                pairs_to_tensor([ph[v]]),
-                pairs_to_tensor([pv[v]]),
-                ch[v : v + 1],
-                cv[v : v + 1],
+                SlabsHV(sel(th), sel(tv)),
+                SlabsHV(sel(dh), sel(dv)),
+                HV(pairs_to_tensor([ph[v]]), pairs_to_tensor([pv[v]])),
+                HV(ch[v : v + 1], cv[v : v + 1]),
             )
             assert torch.equal(one.P[0], full.P[v])
 
     def test_exception(self):
         th, tv, dh, dv, ph, pv, ch, cv = _case(9)
         with pytest.raises(ValueError):
-            confidence_weights(th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv, mode="nope")
+            confidence_weights(
+                SlabsHV(th, tv), SlabsHV(dh, dv), HV(pairs_to_tensor(ph), pairs_to_tensor(pv)), HV(ch, cv), mode="nope"
+            )
 
 
 def _edge_lines(rng, V, K, W):
@@ -192,7 +194,7 @@ class TestSlabCostMatrix:
 
     def test_given_costs_change_nothing(self):
         th, tv, dh, dv, ph, pv, ch, cv = _case(13)
-        args = (th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), ch, cv)
+        args = (SlabsHV(th, tv), SlabsHV(dh, dv), HV(pairs_to_tensor(ph), pairs_to_tensor(pv)), HV(ch, cv))
         a = confidence_weights(*args)
-        b = confidence_weights(*args, C_h=slab_cost_matrix(th, dh), C_v=slab_cost_matrix(tv, dv))
+        b = confidence_weights(*args, C=HV(slab_cost_matrix(th, dh), slab_cost_matrix(tv, dv)))
         assert torch.equal(a.P, b.P) and torch.equal(a.w, b.w)

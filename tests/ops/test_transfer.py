@@ -7,6 +7,7 @@ import torch
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive
 from bishtorch._reference.transfer import _nearest_naive, _spiral_naive, transfer_labels_naive
 from bishtorch.golden.transfer import slabs_from_npz
+from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.ops.transfer import (
     PixelMap,
     fill_background,
@@ -76,7 +77,11 @@ class TestTransferLabels:
         tsil, dlab, th, tv, dh, dv, ph, pv = _random_case(rng)
         to = lambda s: Slabs(*(t.to(device) for t in s))  # noqa: E731
         pm = pixel_map(
-            to(th), to(tv), to(dh), to(dv), pairs_to_tensor(ph, device), pairs_to_tensor(pv, device), 24, 24
+            SlabsHV(to(th), to(tv)),
+            SlabsHV(to(dh), to(dv)),
+            HV(pairs_to_tensor(ph, device), pairs_to_tensor(pv, device)),
+            24,
+            24,
         )
         got = transfer_labels(
             torch.as_tensor(tsil, device=device), torch.as_tensor(dlab, device=device), pm, mode, backend=backend
@@ -102,10 +107,8 @@ class TestTransferLabels:
         th, tv = slabs_from_npz(d, "test", "h", idx), slabs_from_npz(d, "test", "v", idx)
         dh, dv = slabs_from_npz(d, "data", "h", idx), slabs_from_npz(d, "data", "v", idx)
         ph, pv = torch.as_tensor(d["pairs_h"][idx]).long(), torch.as_tensor(d["pairs_v"][idx]).long()
-        pm = pixel_map(th, tv, dh, dv, ph, pv, 256, 256)
-        got = transfer_labels(
-            torch.as_tensor(d["test_sil"][idx]), torch.as_tensor(d["data_lab"][idx]).long(), pm
-        )
+        pm = pixel_map(SlabsHV(th, tv), SlabsHV(dh, dv), HV(ph, pv), 256, 256)
+        got = transfer_labels(torch.as_tensor(d["test_sil"][idx]), torch.as_tensor(d["data_lab"][idx]).long(), pm)
         for k, i in enumerate(idx):
             lh = [tuple(p) for p in d["pairs_h"][i][: d["pairs_h_len"][i]].tolist()]
             lv = [tuple(p) for p in d["pairs_v"][i][: d["pairs_v_len"][i]].tolist()]
@@ -125,7 +128,7 @@ class TestTransferLabels:
     def test_batch_equals_loop(self):
         rng = np.random.default_rng(2)
         tsil, dlab, th, tv, dh, dv, ph, pv = _random_case(rng, V=4)
-        pm = pixel_map(th, tv, dh, dv, pairs_to_tensor(ph), pairs_to_tensor(pv), 24, 24)
+        pm = pixel_map(SlabsHV(th, tv), SlabsHV(dh, dv), HV(pairs_to_tensor(ph), pairs_to_tensor(pv)), 24, 24)
         full = transfer_labels(torch.as_tensor(tsil), torch.as_tensor(dlab), pm)
         for v in range(4):
 
@@ -133,7 +136,11 @@ class TestTransferLabels:
                 return Slabs(*(t[v : v + 1] for t in s))
 
             pm1 = pixel_map(
-                sel(th), sel(tv), sel(dh), sel(dv), pairs_to_tensor([ph[v]]), pairs_to_tensor([pv[v]]), 24, 24
+                SlabsHV(sel(th), sel(tv)),
+                SlabsHV(sel(dh), sel(dv)),
+                HV(pairs_to_tensor([ph[v]]), pairs_to_tensor([pv[v]])),
+                24,
+                24,
             )
             one = transfer_labels(torch.as_tensor(tsil[v : v + 1]), torch.as_tensor(dlab[v : v + 1]), pm1)
             assert torch.equal(one[0], full[v])
@@ -151,7 +158,7 @@ class TestTransferLabels:
         h, v = _pack(s, e, 5, W), _pack(sc, ec, 5, W)
         ph = pairs_to_tensor([[(4, 4), (3, 3), (2, 2), (1, 1), (0, 0)]])
         pv = pairs_to_tensor([[(3, 3), (2, 2), (1, 1), (0, 0)]])
-        pm = pixel_map(h, v, h, v, ph, pv, H, W)
+        pm = pixel_map(SlabsHV(h, v), SlabsHV(h, v), HV(ph, pv), H, W)
         out = transfer_labels(sil, torch.as_tensor(lab)[None], pm)[0]
         covered = (pm.rowmap[0][:, None] >= 0) & (pm.colmap[0][None, :] >= 0)
         assert torch.equal(pm.rowmap[0][4:36], torch.arange(4, 36))
@@ -164,9 +171,7 @@ class TestTransferLabels:
         got = fill_background(lab, torch.tensor([0]), torch.tensor([15]), torch.tensor([8]), "fidelity")
         assert got.tolist() == [3]
         empty = torch.full((1, 8, 8), -1)
-        assert fill_background(empty, torch.tensor([0]), torch.tensor([4]), torch.tensor([4])).tolist() == [
-            -1
-        ]
+        assert fill_background(empty, torch.tensor([0]), torch.tensor([4]), torch.tensor([4])).tolist() == [-1]
 
     def test_nearest_fill_matches_brute_force(self):
         rng = np.random.default_rng(3)
@@ -185,7 +190,7 @@ class TestTransferLabels:
         d = _pack([np.array([1, 6, 12])], [np.array([5, 11, 20])], 3, 24)
         pairs = slab_dp_backtrack_naive([[1, 2, 3], [4, 5, 6]], 2, 3)
         assert pairs == [(1, 2), (0, 1), (0, 0)]
-        pm = pixel_map(t, t, d, d, pairs_to_tensor([pairs]), pairs_to_tensor([pairs]), 24, 24)
+        pm = pixel_map(SlabsHV(t, t), SlabsHV(d, d), HV(pairs_to_tensor([pairs]), pairs_to_tensor([pairs])), 24, 24)
         r = pm.rowmap[0]
         assert bool(((r[2:10] >= 1) & (r[2:10] <= 5)).all())  # dataset slab 0, not slab 1
         assert bool(((r[10:20] >= 12) & (r[10:20] <= 20)).all())
