@@ -25,66 +25,58 @@ __all__ = ["cut_batch"]
 
 FLT_MAX = float(np.finfo(np.float32).max)
 _FAR = 1 << 20  # farther than any column
+_CAP = 1 << 14  # distance-transform cap (int16 storage; a class column is never farther than the width)
 
 
 @njit(cache=True, nogil=True)
-def _ensure_dt(fg, r, lo, hi, have, dtf, dtb):
-    """Distance transforms ``dtf[r], dtb[r] [W]`` of row ``r``'s foreground and background class, once."""
+def _ensure_dt(fg, r, lo, hi, have, cls):
+    """Row ``r``'s class masks and distance transforms, once: ``cls[0, r]`` foreground mask, ``cls[1, r]``
+    background-class mask (0/1), ``cls[2, r]`` / ``cls[3, r]`` distance transforms of the two classes."""
     if have[r]:
         return
     have[r] = True
     W = fg.shape[1]
     f, l_ = lo[r], hi[r]
+    mf, mb, dtf, dtb = cls[0, r], cls[1, r], cls[2, r], cls[3, r]
     lf, lb = -_FAR, -_FAR
     for x in range(W):
         m = fg[r, x]
+        b = not m and f - 1 <= x <= l_ + 1
+        mf[x], mb[x] = m, b
         if m:
             lf = x
-        elif f - 1 <= x <= l_ + 1:
+        if b:
             lb = x
-        dtf[r, x] = x - lf
-        dtb[r, x] = x - lb
+        dtf[x] = min(x - lf, _CAP)
+        dtb[x] = min(x - lb, _CAP)
     nf, nb = _FAR + W, _FAR + W
     for x in range(W - 1, -1, -1):
-        m = fg[r, x]
-        if m:
+        if mf[x]:
             nf = x
-        elif f - 1 <= x <= l_ + 1:
+        if mb[x]:
             nb = x
-        if nf - x < dtf[r, x]:
-            dtf[r, x] = nf - x
-        if nb - x < dtb[r, x]:
-            dtb[r, x] = nb - x
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _term(fg, a, b, x, lo, hi, dtf, dtb):
-    """Directed term at column ``x``: the distance of row ``a``'s class there to row ``b``'s same class."""
-    if fg[a, x]:
-        return dtf[b, x]
-    if lo[a] - 1 <= x <= hi[a] + 1:  # background class of row a
-        return dtb[b, x]
-    return 0
+        dtf[x] = min(dtf[x], nf - x)
+        dtb[x] = min(dtb[x], nb - x)
 
 
 @njit(cache=True, nogil=True)
-def _dist(fg, a, b, lo, hi, single, have, dtf, dtb):
-    """Bi-class distance of the non-empty rows ``a`` and ``b`` of ``fg [H, W]``."""
+def _dist(fg, a, b, lo, hi, single, have, cls):
+    """Bi-class distance of the non-empty rows ``a`` and ``b`` of ``fg [H, W]``: the maximum over the columns
+    ``x`` where either row has a class of ``max(F_a DTF_b + B_a DTB_b, F_b DTF_a + B_b DTB_a)`` (the classes are
+    disjoint masks, so each sum is the directed term at ``x``; branch-free, vectorized)."""
     if single[a] and single[b]:
         d, e = abs(lo[a] - lo[b]), abs(hi[a] - hi[b])
         return d if d > e else e
-    _ensure_dt(fg, a, lo, hi, have, dtf, dtb)
-    _ensure_dt(fg, b, lo, hi, have, dtf, dtb)
+    _ensure_dt(fg, a, lo, hi, have, cls)
+    _ensure_dt(fg, b, lo, hi, have, cls)
     x0 = (lo[a] if lo[a] < lo[b] else lo[b]) - 1
-    x1 = (hi[a] if hi[a] > hi[b] else hi[b]) + 1
+    x1 = (hi[a] if hi[a] > hi[b] else hi[b]) + 2
+    fa, ba, ta, ua = cls[0, a, x0:x1], cls[1, a, x0:x1], cls[2, a, x0:x1], cls[3, a, x0:x1]
+    fb, bb, tb, ub = cls[0, b, x0:x1], cls[1, b, x0:x1], cls[2, b, x0:x1], cls[3, b, x0:x1]
     h = 0
-    for x in range(x0, x1 + 1):
-        v = _term(fg, a, b, x, lo, hi, dtf, dtb)
-        if v > h:
-            h = v
-        v = _term(fg, b, a, x, lo, hi, dtf, dtb)
-        if v > h:
-            h = v
+    for x in range(x1 - x0):
+        v = max(fa[x] * tb[x] + ba[x] * ub[x], fb[x] * ta[x] + bb[x] * ua[x])
+        h = max(h, v)
     return h
 
 
@@ -98,7 +90,7 @@ def _pers(w, d, f32):
 
 @njit(cache=True, nogil=True)
 def _merge(idx, n, start, end, rep, height, up, down, minp, merged, prv, nxt, nearest, clean, f32,
-           fg, lo, hi, single, have, dtf, dtb):
+           fg, lo, hi, single, have, cls):
     """Merge node ``idx`` of the ``n``-node list into a neighbour (spec section 5.2 items 2-6)."""
     up_, below = prv[idx], nxt[idx]
     if clean:
@@ -162,13 +154,13 @@ def _merge(idx, n, start, end, rep, height, up, down, minp, merged, prv, nxt, ne
     if do_up:
         rb = rep[nb_up]
         w = abs(rt - rb) + 1 if clean else abs(rt - rb + 1)  # the source puts the "+1" inside
-        p = _pers(w, _dist(fg, rt, rb, lo, hi, single, have, dtf, dtb), f32)
+        p = _pers(w, _dist(fg, rt, rb, lo, hi, single, have, cls), f32)
         up[t] = p
         down[nb_up] = p
     if do_down:
         rb = rep[nb_down]
         w = abs(rt - rb) + 1 if clean else abs(rt - rb + 1)
-        p = _pers(w, _dist(fg, rt, rb, lo, hi, single, have, dtf, dtb), f32)
+        p = _pers(w, _dist(fg, rt, rb, lo, hi, single, have, cls), f32)
         down[t] = p
         up[nb_down] = p
     minp[t] = min(up[t], down[t])
@@ -195,7 +187,7 @@ def _relink(n, merged, prv, nxt):
 
 
 @njit(cache=True, nogil=True)
-def _dist_at(k, H, ne, consec, clean, fg, lo, hi, single, have, dtf, dtb):
+def _dist_at(k, H, ne, consec, clean, fg, lo, hi, single, have, cls):
     """The distance map at key ``k``: absent keys read 0 (fidelity) or bridge the gap (clean)."""
     if 0 < k < H and ne[k] and ne[k - 1]:
         return float(consec[k])
@@ -213,27 +205,29 @@ def _dist_at(k, H, ne, consec, clean, fg, lo, hi, single, have, dtf, dtb):
             break
     if a < 0 or b < 0:
         return FLT_MAX
-    return float(_dist(fg, a, b, lo, hi, single, have, dtf, dtb))
+    return float(_dist(fg, a, b, lo, hi, single, have, cls))
 
 
 @njit(cache=True, nogil=True)
-def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, dtb):
+def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, cls):
     """Slabs of one analysed image ``fg [H, W]`` (bool, border columns cleared) into ``out [3, K]``;
-    returns their count. The other arguments are work arrays (``[H]``, ``dtf, dtb [H, W]``)."""
+    returns their count. The other arguments are work arrays (``[H]``, ``cls [4, H, W]``, see :func:`_ensure_dt`)."""
     H, W = fg.shape
     for r in range(H):
-        runs, prev, f, l_ = 0, False, -1, -1
-        for x in range(W):
-            m = fg[r, x]
-            if m:
-                if not prev:
-                    runs += 1
-                if f < 0:
-                    f = x
-                l_ = x
-            prev = m
+        row = fg[r]
+        runs = 0
+        for x in range(1, W):  # run starts (column 0 is cleared); branch-free, vectorized
+            runs += row[x] > row[x - 1]
         ne[r] = runs > 0
         single[r] = runs == 1
+        f, l_ = -1, -1
+        if runs:
+            f = 1
+            while not row[f]:
+                f += 1
+            l_ = W - 2
+            while not row[l_]:
+                l_ -= 1
         lo[r], hi[r] = f, l_
     nearest = np.zeros(H, np.int64)  # nearest non-empty row, ties upwards
     above = -4 * H - 8
@@ -251,7 +245,7 @@ def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, d
     consec = np.zeros(H, np.int64)
     for r in range(1, H):
         if ne[r] and ne[r - 1]:
-            consec[r] = _dist(fg, r - 1, r, lo, hi, single, have, dtf, dtb)
+            consec[r] = _dist(fg, r - 1, r, lo, hi, single, have, cls)
     # initial nodes (spec section 5.1)
     start = np.empty(H, np.int64)
     end = np.empty(H, np.int64)
@@ -275,11 +269,11 @@ def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, d
     height = np.empty(n, np.int64)
     rep = np.empty(n, np.int64)
     for i in range(n):
-        up[i] = FLT_MAX if i == 0 else _dist_at(start[i], H, ne, consec, clean, fg, lo, hi, single, have, dtf, dtb)
+        up[i] = FLT_MAX if i == 0 else _dist_at(start[i], H, ne, consec, clean, fg, lo, hi, single, have, cls)
         if i == n - 1 and (n > 1 or clean):
             down[i] = FLT_MAX
         else:
-            down[i] = _dist_at(end[i] + 1, H, ne, consec, clean, fg, lo, hi, single, have, dtf, dtb)
+            down[i] = _dist_at(end[i] + 1, H, ne, consec, clean, fg, lo, hi, single, have, cls)
         height[i] = end[i] - start[i] + 1 if clean else 1  # the code stores 1
         rep[i] = start[i]
     minp = np.minimum(up, down)
@@ -295,7 +289,7 @@ def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, d
         if idx < 0 or not best < FLT_MAX:  # every alive node at +inf: the C++ loops forever here
             break
         _merge(idx, n, start, end, rep, height, up, down, minp, merged, prv, nxt, nearest, clean, f32,
-               fg, lo, hi, single, have, dtf, dtb)
+               fg, lo, hi, single, have, cls)
     m = 0  # thin-slab post-merge (section 5.3) on the survivors, merged flags cleared
     for i in range(n):
         if not merged[i]:
@@ -309,7 +303,7 @@ def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, d
     for i in order:
         if not merged[i] and height[i] <= min_lines:
             _merge(i, n, start, end, rep, height, up, down, minp, merged, prv, nxt, nearest, clean, f32,
-                   fg, lo, hi, single, have, dtf, dtb)
+                   fg, lo, hi, single, have, cls)
     k = 0
     for i in range(n):
         if not merged[i]:
@@ -320,22 +314,38 @@ def _cut_one(fg, K, clean, f32, min_lines, out, lo, hi, single, ne, have, dtf, d
 
 
 @njit(cache=True, nogil=True)
-def cut_batch(fg, K, clean, f32, min_lines, count, se):
-    """Slabs of every image of ``fg [N, H, W]`` (bool, border columns cleared).
+def cut_batch(sil, K, clean, f32, min_lines, transpose, count, se, line):
+    """Slabs of every image of ``sil [N, H, W]`` (bool), horizontal or (``transpose``) vertical analysis.
+
+    Each image is copied (transposed for the vertical analysis) into a work image with its two border columns
+    cleared, cut, and the representative rows of its slabs are gathered.
 
     Args:
         K: maximum slab count; clean: clean mode; f32: float32 persistences (fidelity: the released code's).
         min_lines: thin-slab post-merge threshold.
         count: ``[N]`` int64 output, the slab counts.
         se: ``[N, 3, K]`` int64 output, ``(start, end, rep)`` of each slab, ``-1`` padding (preset by the caller).
+        line: ``[N, K, W']`` bool output (preset False), the representative rows (``W' = H`` when ``transpose``).
     """
-    N, H, W = fg.shape
+    N = sil.shape[0]
+    H, W = (sil.shape[2], sil.shape[1]) if transpose else (sil.shape[1], sil.shape[2])
+    g = np.empty((H, W), np.uint8)  # 0 / 1
     lo = np.zeros(H, np.int64)
     hi = np.zeros(H, np.int64)
     single = np.zeros(H, np.bool_)
     ne = np.zeros(H, np.bool_)
     have = np.zeros(H, np.bool_)
-    dtf = np.empty((H, W), np.int32)
-    dtb = np.empty((H, W), np.int32)
+    cls = np.empty((4, H, W), np.int16)
     for i in range(N):
-        count[i] = _cut_one(fg[i], K, clean, f32, min_lines, se[i], lo, hi, single, ne, have, dtf, dtb)
+        if transpose:
+            for r in range(H):
+                for x in range(W):
+                    g[r, x] = sil[i, x, r]
+        else:
+            g[:, :] = sil[i]
+        g[:, 0] = 0
+        g[:, W - 1] = 0
+        count[i] = n = _cut_one(g, K, clean, f32, min_lines, se[i], lo, hi, single, ne, have, cls)
+        for k in range(min(n, K)):
+            for x in range(W):
+                line[i, k, x] = g[se[i, 2, k], x] != 0

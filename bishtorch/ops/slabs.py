@@ -91,57 +91,57 @@ def _check(mode: str, backend: str) -> bool:
     return backend == "numba" or (backend == "auto" and HAVE_NUMBA)
 
 
-def _cut_numba(fg: np.ndarray, K: int, mode: str, min_lines: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(n [N], se [N, 3, K])`` of ``fg [N, H, W]`` by the numba kernel."""
+def _outputs(N: int, K: int, W: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty ``(n [N], se [N, 3, K], line [N, K, W])``: no slab, ``-1`` padding, False lines."""
+    return np.zeros(N, dtype=np.int64), np.full((N, 3, K), -1, dtype=np.int64), np.zeros((N, K, W), dtype=bool)
+
+
+def _cut_numba(sil: np.ndarray, K: int, mode: str, min_lines: int, transpose: bool = False) -> tuple:
+    """``(n [N], se [N, 3, K], line [N, K, W'])`` of ``sil [N, H, W]`` (bool; its transposes when ``transpose``)
+    by the numba kernel."""
     from bishtorch.ops._slabs_cpu import cut_batch
 
-    N = fg.shape[0]
-    n = np.zeros(N, dtype=np.int64)
-    se = np.full((N, 3, K), -1, dtype=np.int64)
-    if N and fg.shape[1] and fg.shape[2] >= 2:
-        cut_batch(fg, K, mode == "clean", mode == "fidelity", min_lines, n, se)
+    N, H, W = sil.shape
+    if transpose:
+        H, W = W, H
+    n, se, line = _outputs(N, K, W)
+    if N and H and W >= 2:
+        if W >= 2**14:
+            raise ValueError(f"cut_slabs: the numba kernel handles images narrower than 16384 pixels, got {W}")
+        cut_batch(sil, K, mode == "clean", mode == "fidelity", min_lines, transpose, n, se, line)
     if (n > K).any():
         raise RuntimeError(f"cut_slabs: more than K={K} slabs left (greedy loop stopped early)")
-    return n, se
+    return n, se, line
 
 
-def _cut_python(fg: np.ndarray, K: int, mode: str, min_lines: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(n [N], se [N, 3, K])`` of ``fg [N, H, W]`` by the Python path."""
-    N = fg.shape[0]
-    se = np.full((N, 3, K), -1, dtype=np.int64)
-    n = np.zeros(N, dtype=np.int64)
+def _cut_python(sil: np.ndarray, K: int, mode: str, min_lines: int, transpose: bool = False) -> tuple:
+    """``(n [N], se [N, 3, K], line [N, K, W'])`` of ``sil [N, H, W]`` by the Python path."""
+    fg = np.ascontiguousarray(sil.transpose(0, 2, 1) if transpose else sil, dtype=bool).copy()
+    N, _, W = fg.shape
+    if W:
+        fg[..., 0] = fg[..., -1] = False
+    n, se, line = _outputs(N, K, W)
     for i, slabs in enumerate(_cut_batch(fg, K, mode, min_lines)):
         n[i] = len(slabs)
         if slabs:
             se[i, :, :len(slabs)] = np.asarray(slabs, dtype=np.int64).T
-    return n, se
+            line[i, :len(slabs)] = fg[i, se[i, 2, :len(slabs)]]
+    return n, se, line
 
 
-def _pack(n: np.ndarray, se: np.ndarray, fg: np.ndarray, device) -> Slabs:
-    """Slabs from counts ``n [N]`` and ``se [N, 3, K]``, representative lines gathered from ``fg [N, H, W]``."""
-    N, _, W = fg.shape
-    valid = se[:, 2] >= 0  # [N, K]
-    line = fg[np.arange(N)[:, None], np.where(valid, se[:, 2], 0)] & valid[..., None]  # [N, K, W]
-    height = np.where(valid, se[:, 1] - se[:, 0] + 1, -1)
-    t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(device)  # noqa: E731
-    return Slabs(t(n), t(se[:, 0]), t(se[:, 1]), t(se[:, 2]), t(height), t(line))
-
-
-def _as_fg(sil) -> tuple[np.ndarray, tuple]:
-    """``sil [*, H, W]`` (numpy or torch) -> bool numpy ``[N, H, W]`` with border columns cleared, and the
-    leading dims."""
+def _as_numpy(sil) -> tuple[np.ndarray, tuple]:
+    """``sil [*, H, W]`` (numpy or torch, any device) -> bool CPU numpy ``[N, H, W]`` and the leading dims."""
     t = torch.as_tensor(sil)
     lead, (H, W) = t.shape[:-2], t.shape[-2:]
-    fg = t.reshape(-1, H, W).to(device="cpu", dtype=torch.bool).numpy().copy()
-    if W:
-        fg[..., 0] = fg[..., -1] = False
-    return fg, lead
+    return np.ascontiguousarray(t.reshape(-1, H, W).to(device="cpu", dtype=torch.bool).numpy()), lead
 
 
-def _cut(fg: np.ndarray, K: int, mode: str, min_lines: int, numba: bool, lead: tuple, device) -> Slabs:
-    n, se = (_cut_numba if numba else _cut_python)(fg, K, mode, min_lines)
-    out = _pack(n, se, fg, device)
-    return Slabs(*(x.reshape(*lead, *x.shape[1:]) if x.dim() > 1 else x.reshape(lead) for x in out))
+def _cut(sil: np.ndarray, K: int, mode: str, min_lines: int, numba: bool, transpose: bool, lead: tuple,
+         device) -> Slabs:
+    n, se, line = (_cut_numba if numba else _cut_python)(sil, K, mode, min_lines, transpose)
+    height = np.where(se[:, 2] >= 0, se[:, 1] - se[:, 0] + 1, -1)
+    out = (n, se[:, 0], se[:, 1], se[:, 2], height, line)
+    return Slabs(*(torch.from_numpy(np.ascontiguousarray(x)).reshape((*lead, *x.shape[1:])).to(device) for x in out))
 
 
 def _device(sil) -> torch.device:
@@ -168,8 +168,8 @@ def cut_slabs(sil, K: int, mode: str = "fidelity", min_lines: int = MIN_LINES, b
         (torch.Size([]), torch.Size([5]), torch.Size([5, 64]))
     """
     numba = _check(mode, backend)
-    fg, lead = _as_fg(sil)
-    return _cut(fg, K, mode, min_lines, numba, lead, _device(sil))
+    arr, lead = _as_numpy(sil)
+    return _cut(arr, K, mode, min_lines, numba, False, lead, _device(sil))
 
 
 def cut_slabs_hv(sil, K: int, mode: str = "fidelity", min_lines: int = MIN_LINES,
@@ -182,9 +182,6 @@ def cut_slabs_hv(sil, K: int, mode: str = "fidelity", min_lines: int = MIN_LINES
         code stores the vertical lines flipped; no distance or boundary depends on that).
     """
     numba = _check(mode, backend)
-    t = torch.as_tensor(sil)
+    arr, lead = _as_numpy(sil)
     device = _device(sil)
-    fg, lead = _as_fg(t)
-    fg_v, _ = _as_fg(t.to(device="cpu", dtype=torch.bool).transpose(-1, -2))
-    return SlabsHV(_cut(fg, K, mode, min_lines, numba, lead, device),
-                   _cut(fg_v, K, mode, min_lines, numba, lead, device))
+    return SlabsHV(*(_cut(arr, K, mode, min_lines, numba, tr, lead, device) for tr in (False, True)))

@@ -30,6 +30,7 @@ from tests.benchmarks.common import time_fn, write_result
 from tests.ops.test_slabs import blob_batch
 
 CPP_MATCH_S = 1.79  # released C++, 40 x 600, one core (spec 10.6)
+CPP_CUT_HV_S = (0.0037, 0.0042)  # released C++ (-O2, one core), slab cutting h + v of one image, measured range
 T_TEST, M_BANK, K_T, K_D = 40, 600, 10, 5
 
 
@@ -96,37 +97,48 @@ def bench_rows(sil: np.ndarray, device) -> dict:
             "speedup_dense_vs_naive": per["naive"] / per["dense_pairs"]}
 
 
-def _per_image(fn, imgs, repeats: int) -> dict:
-    """Median over images of the median wall and process-CPU time of ``fn(img)`` over ``repeats``."""
-    wall, cpu = [], []
+def _per_image(fns: dict, imgs, repeats: int) -> dict:
+    """Per function of ``fns``: the median over images of the median wall and process-CPU time of ``fn(img)``
+    over ``repeats``; the functions are interleaved call by call (same load for all)."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
     for img in imgs:
-        fn(img)
-        w, c = [], []
-        for _ in range(repeats):
-            t, p = time.perf_counter(), time.process_time()
+        w = {k: [] for k in fns}
+        c = {k: [] for k in fns}
+        for fn in fns.values():
             fn(img)
-            w.append(time.perf_counter() - t)
-            c.append(time.process_time() - p)
-        wall.append(statistics.median(w))
-        cpu.append(statistics.median(c))
-    return {"median_s": statistics.median(wall), "median_cpu_s": statistics.median(cpu),
-            "max_s": max(wall), "images": len(imgs)}
+        for _ in range(repeats):
+            for k, fn in fns.items():
+                t, p = time.perf_counter(), time.process_time()
+                fn(img)
+                w[k].append(time.perf_counter() - t)
+                c[k].append(time.process_time() - p)
+        for k in fns:
+            wall[k].append(statistics.median(w[k]))
+            cpu[k].append(statistics.median(c[k]))
+    return {k: {"median_s": statistics.median(wall[k]), "median_cpu_s": statistics.median(cpu[k]),
+                "max_s": max(wall[k]), "images": len(imgs)} for k in fns}
 
 
 def bench_cut(sil: np.ndarray, device, n_images: int = 20, repeats: int = 5, naive_images: int = 2) -> dict:
-    """Slab cutting (K_t), fast path vs the naive twin ``cut_slabs_naive``.
+    """Slab cutting (K_t): the numba kernel (default), the Python path (``backend="python"``) and the naive
+    twin ``cut_slabs_naive``.
 
-    Per image: median over ``n_images`` images of the median over ``repeats`` calls, horizontal
-    only (``h``) and both directions (``hv``). 40 views: ``cut_slabs_hv`` of the whole batch, median
-    over ``repeats``. The naive twin runs on ``naive_images`` images (h and v), its 40-view time is
-    extrapolated from its per-image h+v median. The result of every naive call is compared.
+    Per image: median over ``n_images`` images of the median over ``repeats`` calls, horizontal only (``h``)
+    and both directions (``hv``), the backends interleaved. 40 views: ``cut_slabs_hv`` of the whole batch,
+    median over ``repeats``. The naive twin runs on ``naive_images`` images (h and v), its 40-view time is
+    extrapolated from its per-image h+v median. The result of every naive call is compared. Reference: the
+    released C++ cuts one image (h + v) in 3.7-4.2 ms on this CPU (-O2, one core).
     """
     imgs = [torch.from_numpy(sil[i]).to(device) for i in range(min(n_images, len(sil)))]
-    h = _per_image(lambda x: cut_slabs(x, K_T), imgs, repeats)
-    hv = _per_image(lambda x: cut_slabs_hv(x, K_T), imgs, repeats)
+    backends = ("numba", "python")
+    per = _per_image({**{f"h_{b}": (lambda x, b=b: cut_slabs(x, K_T, backend=b)) for b in backends},
+                      **{f"hv_{b}": (lambda x, b=b: cut_slabs_hv(x, K_T, backend=b)) for b in backends}},
+                     imgs, repeats)
     batch_t = torch.from_numpy(sil[:T_TEST]).to(device)
-    batch = time_fn(lambda: cut_slabs_hv(batch_t, K_T), device=device, repeats=repeats)
-    batch_cpu = cpu_time(lambda: cut_slabs_hv(batch_t, K_T), repeats=repeats)
+    batch = {b: time_fn(lambda b=b: cut_slabs_hv(batch_t, K_T, backend=b), device=device, repeats=repeats)
+             for b in backends}
+    batch_cpu = {b: cpu_time(lambda b=b: cut_slabs_hv(batch_t, K_T, backend=b), repeats=repeats) for b in backends}
     naive_h, naive_hv, same = [], [], True
     for i in range(min(naive_images, len(sil))):
         t = time.perf_counter()
@@ -135,19 +147,28 @@ def bench_cut(sil: np.ndarray, device, n_images: int = 20, repeats: int = 5, nai
         nv = cut_slabs_naive(sil[i].T, K_T)
         naive_h.append(t_h)
         naive_hv.append(time.perf_counter() - t)
-        fh, fv = cut_slabs_hv(torch.from_numpy(sil[i]).to(device), K_T)
-        for s, ref in ((fh, nh), (fv, nv)):
-            n = int(s.n)
-            same &= list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True)) == ref
+        for b in backends:
+            fh, fv = cut_slabs_hv(torch.from_numpy(sil[i]).to(device), K_T, backend=b)
+            for s, ref in ((fh, nh), (fv, nv)):
+                n = int(s.n)
+                same &= list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True)) == ref
     nh_s, nhv_s = statistics.median(naive_h), statistics.median(naive_hv)
-    return {"fast_h_s": h["median_s"], "fast_h_cpu_s": h["median_cpu_s"], "fast_h_max_s": h["max_s"],
-            "fast_hv_s": hv["median_s"], "fast_hv_cpu_s": hv["median_cpu_s"], "fast_hv_max_s": hv["max_s"],
-            "fast_hv_40_views_s": batch["median_s"], "fast_hv_40_views_iqr_s": batch["iqr_s"],
-            "fast_hv_40_views_cpu_s": batch_cpu, "per_image_images": h["images"], "repeats": repeats,
-            "naive_h_s": nh_s, "naive_hv_s": nhv_s, "naive_hv_40_views_extrapolated_s": nhv_s * T_TEST,
-            "naive_images_timed": len(naive_h), "speedup_h": nh_s / h["median_s"],
-            "speedup_hv": nhv_s / hv["median_s"], "naive_equals_fast": bool(same),
-            "target_per_image_direction_s": 0.002, "target_40_views_s": 0.15}
+    h, hv = per["h_numba"], per["hv_numba"]
+    out = {"fast_h_s": h["median_s"], "fast_h_cpu_s": h["median_cpu_s"], "fast_h_max_s": h["max_s"],
+           "fast_hv_s": hv["median_s"], "fast_hv_cpu_s": hv["median_cpu_s"], "fast_hv_max_s": hv["max_s"],
+           "fast_hv_40_views_s": batch["numba"]["median_s"], "fast_hv_40_views_iqr_s": batch["numba"]["iqr_s"],
+           "fast_hv_40_views_cpu_s": batch_cpu["numba"], "per_image_images": h["images"], "repeats": repeats,
+           "python_path": {"h_s": per["h_python"]["median_s"], "hv_s": per["hv_python"]["median_s"],
+                           "hv_cpu_s": per["hv_python"]["median_cpu_s"],
+                           "hv_40_views_s": batch["python"]["median_s"], "hv_40_views_cpu_s": batch_cpu["python"]},
+           "speedup_numba_vs_python_hv": per["hv_python"]["median_s"] / hv["median_s"],
+           "naive_h_s": nh_s, "naive_hv_s": nhv_s, "naive_hv_40_views_extrapolated_s": nhv_s * T_TEST,
+           "naive_images_timed": len(naive_h), "speedup_h": nh_s / h["median_s"],
+           "speedup_hv": nhv_s / hv["median_s"], "naive_equals_fast": bool(same),
+           "cpp_hv_per_image_s": list(CPP_CUT_HV_S),
+           "speedup_vs_cpp_hv": [c / hv["median_s"] for c in CPP_CUT_HV_S],
+           "target_hv_per_image_s": 0.0008, "target_40_views_s": 0.15}
+    return out
 
 
 def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=(2, 3)) -> dict:
@@ -218,7 +239,9 @@ def _summary(res: dict) -> str:
             f"{m['dense_s']:.2f} s, naive ~{m['naive_extrapolated_s']:.0f} s extrapolated); "
             f"x{m['speedup_fast_vs_cpp']:.1f} vs C++ 1.79 s; exact={m['exact_fast_equals_dense']}")
         lines.append(f"[{name}] cut per image (median of {c['per_image_images']}): h {c['fast_h_s'] * 1e3:.2f} ms, "
-                     f"h+v {c['fast_hv_s'] * 1e3:.2f} ms (naive h {c['naive_h_s']:.2f} s, h+v "
+                     f"h+v {c['fast_hv_s'] * 1e3:.3f} ms (Python path {c['python_path']['hv_s'] * 1e3:.2f} ms; C++ "
+                     f"3.7-4.2 ms: x{c['speedup_vs_cpp_hv'][0]:.1f}-{c['speedup_vs_cpp_hv'][1]:.1f}; naive h "
+                     f"{c['naive_h_s']:.2f} s, h+v "
                      f"{c['naive_hv_s']:.2f} s); 40 views h+v {c['fast_hv_40_views_s'] * 1e3:.0f} ms wall, "
                      f"{c['fast_hv_40_views_cpu_s'] * 1e3:.0f} ms CPU "
                      f"(naive ~{c['naive_hv_40_views_extrapolated_s']:.0f} s extrapolated); "

@@ -331,7 +331,7 @@ def test_numba_equals_generic():
             fg[..., 0] = fg[..., -1] = False
             for K in (1, 5, 10):
                 for mode in ("fidelity", "clean"):
-                    n, se = _cut_numba(fg, K, mode, 8)
+                    n, se, _ = _cut_numba(fg, K, mode, 8)
                     fast = [tuple(t) for t in se[0, :, :int(n[0])].T.tolist()]
                     (img, consec, _, _), = _prepare(fg)
                     assert fast == _cut_image(img, consec, K, mode == "clean", 8), (mode, K)
