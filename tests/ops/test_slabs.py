@@ -452,3 +452,41 @@ def test_float32_persistence_is_the_float32_product():
         ref = np.sqrt(np.float32(w)) * np.arange(256, dtype=np.float32)
         got = np.array([persistence(sq[w], d, True) for d in range(256)])
         assert (got == ref.astype(np.float64)).all(), w
+
+
+# ----------------------------------------------------------------------------------------------------
+# Float32 persistences: the two PSB cuts where comparing doubles disagrees with the released code
+# ----------------------------------------------------------------------------------------------------
+
+
+def _psb_view(psb_root, psb_id: int, view: int) -> np.ndarray:
+    """Silhouette ``[256, 256]`` of one view of a PSB model as the segmenter benchmark renders it (3,000
+    surface samples, 0.15 m half-diagonal, 40 views of Pi1). Computed here from the archive, never stored."""
+    from bishtorch.data.dataset import ObjectDataset
+    from bishtorch.data.psb import PSBDataset
+    from bishtorch.data.surfels import SurfelCfg
+    from bishtorch.pipeline.render import RenderCfg, render_views
+    from bishtorch.pipeline.views import ViewsCfg
+    from bishtorch.structures import CloudBatch
+
+    meshes = PSBDataset(psb_root).load(ids=[psb_id])
+    ds = ObjectDataset(meshes, SurfelCfg(method="sample", num_points=3000, half_diagonal_m=0.15, radius_rule="knn"))
+    r = render_views(CloudBatch.from_clouds([ds.cloud(0)]), ViewsCfg(), RenderCfg())
+    return (r.index[0, view] >= 0).numpy()
+
+
+@pytest.mark.data
+@pytest.mark.parametrize("psb_id, view, direction", [(170, 18, "h"), (132, 31, "v")], ids=["Teddy_170", "Octopus_132"])
+def test_float32_persistences_psb(psb_root, psb_id, view, direction):
+    """Teddy_170 view 18 (h) and Octopus_132 view 31 (v): run side by side with the released C++ on 1,960 PSB
+    renders, these were the 2 of 4,080 cuts where double-precision persistences disagreed with it; a float32
+    naive twin reproduces both. Here: the cut depends on the precision (float32 and double differ), and every
+    backend cuts as the float32 twin."""
+    sil = _psb_view(psb_root, psb_id, view)
+    img = sil if direction == "h" else np.ascontiguousarray(sil.T)
+    f32 = cut_slabs_naive(img, 5)
+    assert f32 != cut_slabs_naive(img, 5, precision="float64")
+    for backend in BACKENDS:
+        assert as_list(cut_slabs(img, 5, backend=backend)) == f32, backend
+    hv = cut_slabs_hv(sil, 5)
+    assert as_list(hv.h if direction == "h" else hv.v) == f32
