@@ -2,6 +2,8 @@
 
 import torch
 
+from bishtorch.threads import set_cpu_threads  # noqa: F401  (re-export: the thread policy lives there)
+
 
 def resolve_device(name: str) -> torch.device:
     """``"auto"`` -> CUDA when available, else CPU; ``"cuda"`` without CUDA is an error, not a silent fallback."""
@@ -17,14 +19,3 @@ def synchronize(device: torch.device | str | None) -> None:
     """Wait for queued CUDA work on ``device`` (no-op on CPU), so that wall-clock timings are honest."""
     if device is not None and torch.device(device).type == "cuda":
         torch.cuda.synchronize(device)
-
-
-def set_cpu_threads(n: int) -> None:
-    """Use ``n`` CPU threads in torch and in the numba kernels (capped at numba's configured maximum)."""
-    torch.set_num_threads(n)
-    try:
-        import numba
-
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    except ImportError:
-        pass

@@ -36,7 +36,11 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"bishtorch: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
+    from bishtorch import threads  # the CPU thread policy (bench threads): before torch starts OpenMP
+
+    threads.prefer_passive_wait()
     module = importlib.import_module(COMMANDS[name][0])
+    threads.apply_thread_policy()
     return int(module.main(rest) or 0)
 
 
