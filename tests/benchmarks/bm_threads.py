@@ -20,9 +20,8 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 
-from tests.benchmarks.common import write_result
+from tests.benchmarks.common import time_fn, write_result
 
 WAITS = ("default", "passive")
 LOADS = ("quiet", "busy")
@@ -31,16 +30,6 @@ BUSY_CODE = "import sys, time\nend = time.time() + float(sys.argv[1])\nwhile tim
 
 
 # --- child: measure in this process ---------------------------------------------------------------------------
-def _median_time(fn, repeats: int) -> float:
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
-
-
 def _matching(tiny: bool):
     import torch
 
@@ -77,7 +66,7 @@ def child(repeats: int, tiny: bool) -> dict:
     out = {}
     for n in THREADS:
         set_cpu_threads(n)
-        out[str(n)] = {name: _median_time(fn, repeats) for name, fn in work.items()}
+        out[str(n)] = {name: time_fn(fn, repeats=repeats)["median_s"] for name, fn in work.items()}
         out[str(n)]["state"] = thread_state()
     return out
 
