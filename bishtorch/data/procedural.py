@@ -18,12 +18,15 @@ head type, leg thickness/length, neck/head size); the same seed gives identical 
 
 import zlib
 from math import comb
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 from scipy.interpolate import PchipInterpolator
 
 from bishtorch.structures import LabeledMesh
+
+if TYPE_CHECKING:
+    import trimesh
 
 CATEGORIES: dict[str, tuple[str, ...]] = {
     "jug": ("body", "handle", "cap"),
@@ -43,7 +46,7 @@ _MIN_FACE_AREA = 1e-12  # m^2; faces below this are dropped as degenerate
 
 
 def _loft(rings: np.ndarray, start: np.ndarray | None = None,
-          end: np.ndarray | None = None) -> trimesh.Trimesh:
+          end: np.ndarray | None = None) -> "trimesh.Trimesh":
     """Closed mesh through a sequence of rings, capped by fans.
 
     Args:
@@ -67,12 +70,14 @@ def _loft(rings: np.ndarray, start: np.ndarray | None = None,
     cap0 = np.stack([np.full(n, S * n), jj1, jj], -1)
     cap1 = np.stack([np.full(n, S * n + 1), (S - 1) * n + jj, (S - 1) * n + jj1], -1)
     faces = np.concatenate([side, cap0, cap1]).astype(np.int64)
+    import trimesh  # only where meshes are built (the core imports without it)
+
     mesh = trimesh.Trimesh(verts, faces, process=False)
     trimesh.repair.fix_normals(mesh)
     return mesh
 
 
-def _lathe(profile: np.ndarray, n_seg: int) -> trimesh.Trimesh:
+def _lathe(profile: np.ndarray, n_seg: int) -> "trimesh.Trimesh":
     """Revolve an ``(r, z)`` profile about the z axis; first and last points must lie on the axis."""
     r, z = profile[1:-1, 0], profile[1:-1, 1]
     t = 2 * np.pi * np.arange(n_seg) / n_seg
@@ -108,7 +113,7 @@ def _bezier(ctrl: np.ndarray, n: int) -> np.ndarray:
 
 
 def _sweep(path: np.ndarray, section: np.ndarray, scale: np.ndarray | None = None, ref=(0.0, 1.0, 0.0),
-           start: np.ndarray | None = None, end: np.ndarray | None = None) -> trimesh.Trimesh:
+           start: np.ndarray | None = None, end: np.ndarray | None = None) -> "trimesh.Trimesh":
     """Sweep a 2-D cross-section along a 3-D path (projection-transported frames).
 
     Args:
@@ -181,7 +186,7 @@ def _curve_rz(r_of_z, z0: float, z1: float, ds: float) -> np.ndarray:
 
 def _loop_handle(rng: np.random.Generator, r_of_z, z_top: float, z_bot: float, ht: float, hw: float,
                  gap: float, ov_base: float, ov_max: float = np.inf, n_path: int = 44,
-                 n_sec: int = 16) -> trimesh.Trimesh:
+                 n_sec: int = 16) -> "trimesh.Trimesh":
     """A bent tube in the x-z plane (y = 0) attached to a body of revolution on its +x side.
 
     The centre line is a superellipse half-loop (exponent 2: round "C", larger: "D") with horizontal

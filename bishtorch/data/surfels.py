@@ -12,7 +12,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-import trimesh
 from scipy.spatial import cKDTree
 
 from bishtorch.structures import LabeledMesh, SurfelCloud
@@ -136,6 +135,8 @@ def mesh_to_surfels(mesh: LabeledMesh, cfg: SurfelCfg = SurfelCfg()) -> SurfelCl
     if not np.isfinite(mesh.vertices).all():
         raise ValueError(f"{mesh.source or mesh.name}: non-finite vertex coordinates")
     vertices = scale_mesh(mesh.vertices, cfg.half_diagonal_m)
+    import trimesh  # only where meshes are sampled (the core imports without it)
+
     tm = trimesh.Trimesh(vertices, mesh.faces, process=False)
     n_labels = len(mesh.label_names)
     if cfg.method == "vertices":
