@@ -26,6 +26,7 @@ from bishtorch._reference.slabs import cut_slabs_naive
 from bishtorch.ops.hausdorff import pairwise_row_distance_runs, row_distance, row_features
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slabs import cut_slabs, cut_slabs_hv
+from bishtorch.threads import set_cpu_threads
 from tests.benchmarks.common import time_fn, write_result
 from tests.ops.test_slabs import blob_batch
 
@@ -194,7 +195,7 @@ def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=
                       for j in range(n)] for i in range(m)]
                 Dn[t, s] += slab_dp_naive(C, m, n)
     naive_pair = (time.perf_counter() - t0) / (nt * nb)
-    pairs = T_TEST * M_BANK
+    pairs = len(test_sil) * len(bank_sil)
     return {
         "fast_prepared_bank_s": fast["median_s"], "fast_prepared_bank_iqr_s": fast["iqr_s"],
         "fast_prepared_bank_cpu_s": fast_cpu,
@@ -212,19 +213,22 @@ def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=
     }
 
 
-def run(device: str = "cpu") -> dict:
-    """Time every kernel on every available workload; returns the JSON payload."""
+def run(device: str = "cpu", tiny: bool = False) -> dict:
+    """Time every kernel on every available workload; returns the JSON payload. ``tiny``: 4 x 20 images at
+    64 px, one repeat (a smoke run of the same code)."""
     device = torch.device(device)
-    workloads = {"blobs": (blob_batch(T_TEST, seed=100), blob_batch(M_BANK, seed=200))}
-    g = golden_silhouettes(T_TEST + M_BANK, seed=1)
+    T, M, size = (4, 20, 64) if tiny else (T_TEST, M_BANK, 256)
+    workloads = {"blobs": (blob_batch(T, size, size, seed=100), blob_batch(M, size, size, seed=200))}
+    g = None if tiny else golden_silhouettes(T + M, seed=1)
     if g is not None:
-        workloads["golden"] = (g[:T_TEST], g[T_TEST:])
+        workloads["golden"] = (g[:T], g[T:])
     out = {"threads": torch.get_num_threads(), "cpp_reference_match_s": CPP_MATCH_S,
-           "load_average_at_start": list(os.getloadavg()),
-           "workload": f"{T_TEST} test (K_t={K_T}) x {M_BANK} bank (K_d={K_D}), 256 x 256", "results": {}}
+           "load_average_at_start": list(os.getloadavg()), "tiny": tiny,
+           "workload": f"{T} test (K_t={K_T}) x {M} bank (K_d={K_D}), {size} x {size}", "results": {}}
+    cut_kw = dict(n_images=2, repeats=1, naive_images=1) if tiny else {}
     for name, (test, bank) in workloads.items():
-        out["results"][name] = {"rows": bench_rows(bank[:50], device), "cut": bench_cut(test, device),
-                                "match": bench_match(test, bank, device)}
+        out["results"][name] = {"rows": bench_rows(bank[:50], device), "cut": bench_cut(test, device, **cut_kw),
+                                "match": bench_match(test, bank, device, naive_pairs=(1, 1) if tiny else (2, 3))}
     return out
 
 
@@ -233,7 +237,7 @@ def _summary(res: dict) -> str:
     for name, r in res["results"].items():
         m, c, w = r["match"], r["cut"], r["rows"]
         lines.append(
-            f"[{name}] match {T_TEST}x{M_BANK}: {m['fast_prepared_bank_s'] * 1e3:.1f} ms wall, "
+            f"[{name}] match {res['workload'].split(',')[0]}: {m['fast_prepared_bank_s'] * 1e3:.1f} ms wall, "
             f"{(m['fast_prepared_bank_cpu_s'] or float('nan')) * 1e3:.1f} ms CPU "
             f"(with bank prep {m['fast_including_bank_preparation_s'] * 1e3:.1f} ms, dense "
             f"{m['dense_s']:.2f} s, naive ~{m['naive_extrapolated_s']:.0f} s extrapolated); "
@@ -255,11 +259,12 @@ def _summary(res: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (bishtorch.threads.set_cpu_threads)")
+    p.add_argument("--tiny", action="store_true", help="small sizes, one repeat (a smoke run)")
     args = p.parse_args(argv)
     if args.threads:
-        torch.set_num_threads(args.threads)
-    res = run(args.device)
+        set_cpu_threads(args.threads)
+    res = run(args.device, args.tiny)
     path = write_result("bish_matching", res, device=args.device)
     print(_summary(res))
     print(f"wrote {path}")

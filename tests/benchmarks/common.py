@@ -1,9 +1,11 @@
 """Benchmark helpers: honest timing (median and IQR over repeats, device synced) and JSON with metadata.
 
 Benchmarks are not tests: pytest does not collect ``bm_*.py``. Run them with ``bishtorch bench``
-(or ``python -m tests.benchmarks.bm_<name>``); results go to ``experiments/benchmarks/<name>.json``.
+(or ``python -m tests.benchmarks.bm_<name>``); results go to ``experiments/benchmarks/<name>.json`` (or
+``$BISHTORCH_BENCH_DIR``).
 """
 
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -13,7 +15,9 @@ from bishtorch.device import synchronize
 from bishtorch.paths import REPO_ROOT
 from bishtorch.provenance import metadata, write_json
 
-RESULTS_DIR = REPO_ROOT / "experiments" / "benchmarks"
+RESULTS_DIR = Path(os.environ.get("BISHTORCH_BENCH_DIR") or REPO_ROOT / "experiments" / "benchmarks")
+"""Where results go: ``$BISHTORCH_BENCH_DIR`` if set (``scripts/gpu_check.py`` points it at ``$OUT``), else the
+checked-in ``experiments/benchmarks``."""
 
 
 sync = synchronize
