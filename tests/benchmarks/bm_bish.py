@@ -26,10 +26,12 @@ from bishtorch._reference.slabs import cut_slabs_naive
 from bishtorch.ops.hausdorff import pairwise_row_distance_runs, row_distance, row_features
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slabs import cut_slabs, cut_slabs_hv
+from bishtorch.threads import set_cpu_threads
 from tests.benchmarks.common import time_fn, write_result
 from tests.ops.test_slabs import blob_batch
 
 CPP_MATCH_S = 1.79  # released C++, 40 x 600, one core (spec 10.6)
+CPP_CUT_HV_S = (0.0037, 0.0042)  # released C++ (-O2, one core), slab cutting h + v of one image, measured range
 T_TEST, M_BANK, K_T, K_D = 40, 600, 10, 5
 
 
@@ -96,37 +98,48 @@ def bench_rows(sil: np.ndarray, device) -> dict:
             "speedup_dense_vs_naive": per["naive"] / per["dense_pairs"]}
 
 
-def _per_image(fn, imgs, repeats: int) -> dict:
-    """Median over images of the median wall and process-CPU time of ``fn(img)`` over ``repeats``."""
-    wall, cpu = [], []
+def _per_image(fns: dict, imgs, repeats: int) -> dict:
+    """Per function of ``fns``: the median over images of the median wall and process-CPU time of ``fn(img)``
+    over ``repeats``; the functions are interleaved call by call (same load for all)."""
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
     for img in imgs:
-        fn(img)
-        w, c = [], []
-        for _ in range(repeats):
-            t, p = time.perf_counter(), time.process_time()
+        w = {k: [] for k in fns}
+        c = {k: [] for k in fns}
+        for fn in fns.values():
             fn(img)
-            w.append(time.perf_counter() - t)
-            c.append(time.process_time() - p)
-        wall.append(statistics.median(w))
-        cpu.append(statistics.median(c))
-    return {"median_s": statistics.median(wall), "median_cpu_s": statistics.median(cpu),
-            "max_s": max(wall), "images": len(imgs)}
+        for _ in range(repeats):
+            for k, fn in fns.items():
+                t, p = time.perf_counter(), time.process_time()
+                fn(img)
+                w[k].append(time.perf_counter() - t)
+                c[k].append(time.process_time() - p)
+        for k in fns:
+            wall[k].append(statistics.median(w[k]))
+            cpu[k].append(statistics.median(c[k]))
+    return {k: {"median_s": statistics.median(wall[k]), "median_cpu_s": statistics.median(cpu[k]),
+                "max_s": max(wall[k]), "images": len(imgs)} for k in fns}
 
 
 def bench_cut(sil: np.ndarray, device, n_images: int = 20, repeats: int = 5, naive_images: int = 2) -> dict:
-    """Slab cutting (K_t), fast path vs the naive twin ``cut_slabs_naive``.
+    """Slab cutting (K_t): the numba kernel (default), the Python path (``backend="python"``) and the naive
+    twin ``cut_slabs_naive``.
 
-    Per image: median over ``n_images`` images of the median over ``repeats`` calls, horizontal
-    only (``h``) and both directions (``hv``). 40 views: ``cut_slabs_hv`` of the whole batch, median
-    over ``repeats``. The naive twin runs on ``naive_images`` images (h and v), its 40-view time is
-    extrapolated from its per-image h+v median. The result of every naive call is compared.
+    Per image: median over ``n_images`` images of the median over ``repeats`` calls, horizontal only (``h``)
+    and both directions (``hv``), the backends interleaved. 40 views: ``cut_slabs_hv`` of the whole batch,
+    median over ``repeats``. The naive twin runs on ``naive_images`` images (h and v), its 40-view time is
+    extrapolated from its per-image h+v median. The result of every naive call is compared. Reference: the
+    released C++ cuts one image (h + v) in 3.7-4.2 ms on this CPU (-O2, one core).
     """
     imgs = [torch.from_numpy(sil[i]).to(device) for i in range(min(n_images, len(sil)))]
-    h = _per_image(lambda x: cut_slabs(x, K_T), imgs, repeats)
-    hv = _per_image(lambda x: cut_slabs_hv(x, K_T), imgs, repeats)
+    backends = ("numba", "python")
+    per = _per_image({**{f"h_{b}": (lambda x, b=b: cut_slabs(x, K_T, backend=b)) for b in backends},
+                      **{f"hv_{b}": (lambda x, b=b: cut_slabs_hv(x, K_T, backend=b)) for b in backends}},
+                     imgs, repeats)
     batch_t = torch.from_numpy(sil[:T_TEST]).to(device)
-    batch = time_fn(lambda: cut_slabs_hv(batch_t, K_T), device=device, repeats=repeats)
-    batch_cpu = cpu_time(lambda: cut_slabs_hv(batch_t, K_T), repeats=repeats)
+    batch = {b: time_fn(lambda b=b: cut_slabs_hv(batch_t, K_T, backend=b), device=device, repeats=repeats)
+             for b in backends}
+    batch_cpu = {b: cpu_time(lambda b=b: cut_slabs_hv(batch_t, K_T, backend=b), repeats=repeats) for b in backends}
     naive_h, naive_hv, same = [], [], True
     for i in range(min(naive_images, len(sil))):
         t = time.perf_counter()
@@ -135,19 +148,28 @@ def bench_cut(sil: np.ndarray, device, n_images: int = 20, repeats: int = 5, nai
         nv = cut_slabs_naive(sil[i].T, K_T)
         naive_h.append(t_h)
         naive_hv.append(time.perf_counter() - t)
-        fh, fv = cut_slabs_hv(torch.from_numpy(sil[i]).to(device), K_T)
-        for s, ref in ((fh, nh), (fv, nv)):
-            n = int(s.n)
-            same &= list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True)) == ref
+        for b in backends:
+            fh, fv = cut_slabs_hv(torch.from_numpy(sil[i]).to(device), K_T, backend=b)
+            for s, ref in ((fh, nh), (fv, nv)):
+                n = int(s.n)
+                same &= list(zip(s.start[:n].tolist(), s.end[:n].tolist(), s.rep[:n].tolist(), strict=True)) == ref
     nh_s, nhv_s = statistics.median(naive_h), statistics.median(naive_hv)
-    return {"fast_h_s": h["median_s"], "fast_h_cpu_s": h["median_cpu_s"], "fast_h_max_s": h["max_s"],
-            "fast_hv_s": hv["median_s"], "fast_hv_cpu_s": hv["median_cpu_s"], "fast_hv_max_s": hv["max_s"],
-            "fast_hv_40_views_s": batch["median_s"], "fast_hv_40_views_iqr_s": batch["iqr_s"],
-            "fast_hv_40_views_cpu_s": batch_cpu, "per_image_images": h["images"], "repeats": repeats,
-            "naive_h_s": nh_s, "naive_hv_s": nhv_s, "naive_hv_40_views_extrapolated_s": nhv_s * T_TEST,
-            "naive_images_timed": len(naive_h), "speedup_h": nh_s / h["median_s"],
-            "speedup_hv": nhv_s / hv["median_s"], "naive_equals_fast": bool(same),
-            "target_per_image_direction_s": 0.002, "target_40_views_s": 0.15}
+    h, hv = per["h_numba"], per["hv_numba"]
+    out = {"fast_h_s": h["median_s"], "fast_h_cpu_s": h["median_cpu_s"], "fast_h_max_s": h["max_s"],
+           "fast_hv_s": hv["median_s"], "fast_hv_cpu_s": hv["median_cpu_s"], "fast_hv_max_s": hv["max_s"],
+           "fast_hv_40_views_s": batch["numba"]["median_s"], "fast_hv_40_views_iqr_s": batch["numba"]["iqr_s"],
+           "fast_hv_40_views_cpu_s": batch_cpu["numba"], "per_image_images": h["images"], "repeats": repeats,
+           "python_path": {"h_s": per["h_python"]["median_s"], "hv_s": per["hv_python"]["median_s"],
+                           "hv_cpu_s": per["hv_python"]["median_cpu_s"],
+                           "hv_40_views_s": batch["python"]["median_s"], "hv_40_views_cpu_s": batch_cpu["python"]},
+           "speedup_numba_vs_python_hv": per["hv_python"]["median_s"] / hv["median_s"],
+           "naive_h_s": nh_s, "naive_hv_s": nhv_s, "naive_hv_40_views_extrapolated_s": nhv_s * T_TEST,
+           "naive_images_timed": len(naive_h), "speedup_h": nh_s / h["median_s"],
+           "speedup_hv": nhv_s / hv["median_s"], "naive_equals_fast": bool(same),
+           "cpp_hv_per_image_s": list(CPP_CUT_HV_S),
+           "speedup_vs_cpp_hv": [c / hv["median_s"] for c in CPP_CUT_HV_S],
+           "target_hv_per_image_s": 0.0008, "target_40_views_s": 0.15}
+    return out
 
 
 def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=(2, 3)) -> dict:
@@ -173,7 +195,7 @@ def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=
                       for j in range(n)] for i in range(m)]
                 Dn[t, s] += slab_dp_naive(C, m, n)
     naive_pair = (time.perf_counter() - t0) / (nt * nb)
-    pairs = T_TEST * M_BANK
+    pairs = len(test_sil) * len(bank_sil)
     return {
         "fast_prepared_bank_s": fast["median_s"], "fast_prepared_bank_iqr_s": fast["iqr_s"],
         "fast_prepared_bank_cpu_s": fast_cpu,
@@ -191,19 +213,22 @@ def bench_match(test_sil: np.ndarray, bank_sil: np.ndarray, device, naive_pairs=
     }
 
 
-def run(device: str = "cpu") -> dict:
-    """Time every kernel on every available workload; returns the JSON payload."""
+def run(device: str = "cpu", tiny: bool = False) -> dict:
+    """Time every kernel on every available workload; returns the JSON payload. ``tiny``: 4 x 20 images at
+    64 px, one repeat (a smoke run of the same code)."""
     device = torch.device(device)
-    workloads = {"blobs": (blob_batch(T_TEST, seed=100), blob_batch(M_BANK, seed=200))}
-    g = golden_silhouettes(T_TEST + M_BANK, seed=1)
+    T, M, size = (4, 20, 64) if tiny else (T_TEST, M_BANK, 256)
+    workloads = {"blobs": (blob_batch(T, size, size, seed=100), blob_batch(M, size, size, seed=200))}
+    g = None if tiny else golden_silhouettes(T + M, seed=1)
     if g is not None:
-        workloads["golden"] = (g[:T_TEST], g[T_TEST:])
+        workloads["golden"] = (g[:T], g[T:])
     out = {"threads": torch.get_num_threads(), "cpp_reference_match_s": CPP_MATCH_S,
-           "load_average_at_start": list(os.getloadavg()),
-           "workload": f"{T_TEST} test (K_t={K_T}) x {M_BANK} bank (K_d={K_D}), 256 x 256", "results": {}}
+           "load_average_at_start": list(os.getloadavg()), "tiny": tiny,
+           "workload": f"{T} test (K_t={K_T}) x {M} bank (K_d={K_D}), {size} x {size}", "results": {}}
+    cut_kw = dict(n_images=2, repeats=1, naive_images=1) if tiny else {}
     for name, (test, bank) in workloads.items():
-        out["results"][name] = {"rows": bench_rows(bank[:50], device), "cut": bench_cut(test, device),
-                                "match": bench_match(test, bank, device)}
+        out["results"][name] = {"rows": bench_rows(bank[:50], device), "cut": bench_cut(test, device, **cut_kw),
+                                "match": bench_match(test, bank, device, naive_pairs=(1, 1) if tiny else (2, 3))}
     return out
 
 
@@ -212,13 +237,15 @@ def _summary(res: dict) -> str:
     for name, r in res["results"].items():
         m, c, w = r["match"], r["cut"], r["rows"]
         lines.append(
-            f"[{name}] match {T_TEST}x{M_BANK}: {m['fast_prepared_bank_s'] * 1e3:.1f} ms wall, "
+            f"[{name}] match {res['workload'].split(',')[0]}: {m['fast_prepared_bank_s'] * 1e3:.1f} ms wall, "
             f"{(m['fast_prepared_bank_cpu_s'] or float('nan')) * 1e3:.1f} ms CPU "
             f"(with bank prep {m['fast_including_bank_preparation_s'] * 1e3:.1f} ms, dense "
             f"{m['dense_s']:.2f} s, naive ~{m['naive_extrapolated_s']:.0f} s extrapolated); "
             f"x{m['speedup_fast_vs_cpp']:.1f} vs C++ 1.79 s; exact={m['exact_fast_equals_dense']}")
         lines.append(f"[{name}] cut per image (median of {c['per_image_images']}): h {c['fast_h_s'] * 1e3:.2f} ms, "
-                     f"h+v {c['fast_hv_s'] * 1e3:.2f} ms (naive h {c['naive_h_s']:.2f} s, h+v "
+                     f"h+v {c['fast_hv_s'] * 1e3:.3f} ms (Python path {c['python_path']['hv_s'] * 1e3:.2f} ms; C++ "
+                     f"3.7-4.2 ms: x{c['speedup_vs_cpp_hv'][0]:.1f}-{c['speedup_vs_cpp_hv'][1]:.1f}; naive h "
+                     f"{c['naive_h_s']:.2f} s, h+v "
                      f"{c['naive_hv_s']:.2f} s); 40 views h+v {c['fast_hv_40_views_s'] * 1e3:.0f} ms wall, "
                      f"{c['fast_hv_40_views_cpu_s'] * 1e3:.0f} ms CPU "
                      f"(naive ~{c['naive_hv_40_views_extrapolated_s']:.0f} s extrapolated); "
@@ -232,11 +259,12 @@ def _summary(res: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads (bishtorch.threads.set_cpu_threads)")
+    p.add_argument("--tiny", action="store_true", help="small sizes, one repeat (a smoke run)")
     args = p.parse_args(argv)
     if args.threads:
-        torch.set_num_threads(args.threads)
-    res = run(args.device)
+        set_cpu_threads(args.threads)
+    res = run(args.device, args.tiny)
     path = write_result("bish_matching", res, device=args.device)
     print(_summary(res))
     print(f"wrote {path}")
