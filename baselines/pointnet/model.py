@@ -231,8 +231,31 @@ def _apply(x: Tensor, transform: Tensor, channels_last: bool) -> Tensor:
     return torch.bmm(x.transpose(1, 2), transform.to(x.dtype)).transpose(1, 2)
 
 
+class _PointMax(torch.autograd.Function):
+    """Max over the points of channels-last features ``[B, N, C] -> [B, C]``: ``amax`` forward (a vectorised
+    reduction, ~5x faster than ``max`` with indices here) and the gradient sent to the points equal to the maximum.
+
+    Equal to ``max(dim=1).values`` and its gradient: the inputs are ReLU outputs, so ties are exact zeros (whose
+    gradient the ReLU then drops) or have probability zero.
+    """
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:
+        v = x.amax(dim=1)
+        ctx.save_for_backward(x, v)
+        return v
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> Tensor:
+        x, v = ctx.saved_tensors
+        return torch.where(x == v[:, None, :], g[:, None, :], 0.0)
+
+
 def _max_pool(x: Tensor, dim: int) -> Tensor:
-    """Symmetric max over the points (TF ``max_pool2d`` over ``[N, 1]``: the gradient goes to one maximum)."""
+    """Symmetric max over the points (TF ``max_pool2d`` over ``[N, 1]``: the gradient goes to the maximum).
+    ``dim=1``: channels last (:class:`_PointMax`); ``dim=2``: the twin's ``max`` with indices."""
+    if dim == 1:
+        return _PointMax.apply(x)
     return x.max(dim=dim).values
 
 
