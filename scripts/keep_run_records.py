@@ -45,6 +45,11 @@ def keep(run: Path, into: Path) -> list[Path]:
             dst = into / run.name / src.relative_to(run)
             write_bytes(dst, src.read_bytes())
             out.append(dst)
+    if list(run.glob("rep*/fold*/*/log.csv")):  # a PointNet run, maybe unfinished: its curves as they stand
+        from baselines.pointnet.curves import plot_run_curves
+
+        png = plot_run_curves(run, title=f"{run.name}: training loss and validation accuracy per epoch")
+        out.append(write_bytes(into / run.name / "curves.png", png))
     return out
 
 

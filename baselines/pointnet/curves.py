@@ -3,6 +3,7 @@ whole run (every fold and task in one figure, so that a reader sees where each p
 
 import csv
 import io
+import json
 from pathlib import Path
 
 from bishtorch.provenance import write_bytes
@@ -62,8 +63,13 @@ def plot_run_curves(run_dir: str | Path, title: str = "") -> bytes | None:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    rep = sorted(Path(run_dir).glob("rep*"))
+
+    run_dir = Path(run_dir)
+    rep = sorted(run_dir.glob("rep*"))
     folds = sorted(rep[0].glob("fold*"), key=lambda p: int(p.name[4:])) if rep else []
+    if (run_dir / "run.json").is_file():  # every fold of the protocol, the ones not trained yet shown as such
+        k = json.loads((run_dir / "run.json").read_text()).get("protocol", {}).get("folds", len(folds))
+        folds = [run_dir / "rep00" / f"fold{i}" for i in range(max(k, len(folds)))]
     tasks = [t for t in ("cls", "seg") if any((f / t / "log.csv").is_file() for f in folds)]
     if not tasks:
         return None
@@ -75,7 +81,7 @@ def plot_run_curves(run_dir: str | Path, title: str = "") -> bytes | None:
             log = fold / task / "log.csv"
             if not log.is_file():
                 ax.set_axis_off()
-                ax.set_title(f"{names[task]}, fold {j}: not run", fontsize=8)
+                ax.set_title(f"{names[task]}, fold {j}: not trained yet", fontsize=8)
                 continue
             rows = read_log(log)
             ep = [r["epoch"] for r in rows]
