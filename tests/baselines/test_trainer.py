@@ -321,6 +321,19 @@ def test_workers_give_the_same_run_as_one_process(tmp_path):
     assert one["summary"] == two["summary"]
     for a, b in zip(one["folds"], two["folds"], strict=True):
         assert a["key"] == b["key"] and a["metrics"] == b["metrics"] and a["train"] == b["train"]
+    # the records of the run (no checkpoints, no per-point predictions) copied for the repository
+    import subprocess
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "keep_run_records.py"
+    subprocess.run([sys.executable, str(script), str(tmp_path / "one"), "--into", str(tmp_path / "kept")],
+                   check=True, capture_output=True)
+    kept = {p.relative_to(tmp_path / "kept" / "one").as_posix() for p in (tmp_path / "kept").rglob("*") if p.is_file()}
+    assert {"run.json", "results.json", "summary.json", "folds/r00_f0.json", "rep00/fold1/metrics.json",
+            "rep00/fold0/seg/log.csv"} <= kept
+    assert not any(k.endswith((".pt", ".npz")) for k in kept)
+    from bishtorch.eval.summary import load_run
+
+    assert load_run(tmp_path / "kept" / "one")["summary"]["cat_acc"] == load_run(tmp_path / "one")["summary"]["cat_acc"]
 
 
 def test_gpu_recipe_runs_tiny_on_cpu(tmp_path):
@@ -338,16 +351,3 @@ def test_gpu_recipe_runs_tiny_on_cpu(tmp_path):
             # checkpoint_every=50 > 3 epochs: only the last epoch is written, and the run resumed from it
             assert torch.load(out / "rep00" / f"fold{k}" / task / "last.pt", weights_only=False)["epoch"] == 3
     _check_run_folder(out, res, "PointNet")
-    # the records of the run (no checkpoints, no per-point predictions) copied for the repository
-    import subprocess
-
-    script = Path(__file__).resolve().parents[2] / "scripts" / "keep_run_records.py"
-    subprocess.run([sys.executable, str(script), str(tmp_path / "one"), "--into", str(tmp_path / "kept")],
-                   check=True, capture_output=True)
-    kept = {p.relative_to(tmp_path / "kept" / "one").as_posix() for p in (tmp_path / "kept").rglob("*") if p.is_file()}
-    assert {"run.json", "results.json", "summary.json", "folds/r00_f0.json", "rep00/fold1/metrics.json",
-            "rep00/fold0/seg/log.csv"} <= kept
-    assert not any(k.endswith((".pt", ".npz")) for k in kept)
-    from bishtorch.eval.summary import load_run
-
-    assert load_run(tmp_path / "kept" / "one")["summary"]["cat_acc"] == load_run(tmp_path / "one")["summary"]["cat_acc"]
