@@ -1,5 +1,6 @@
 """Motion planning to a grasp: batched IK, a sphere / distance-field collision model, trajectory optimisation
-with a dense validator and an RRT-Connect fallback (paper Sec. III-E, without MoveIt)."""
+with a dense validator and an RRT-Connect fallback (OMPL's, or the hand-written one), within an optional time budget
+(paper Sec. III-E, without MoveIt)."""
 
 from bishtorch.plan.collision import (
     CollisionCfg,
@@ -14,8 +15,10 @@ from bishtorch.plan.collision import (
 )
 from bishtorch.plan.ik import IKCfg, IKResult, sample_configurations, solve_ik
 from bishtorch.plan.rrt import RRTCfg, rrt_connect
+from bishtorch.plan.sampling import OMPLCfg, ompl_connect
 from bishtorch.plan.trajopt import (
     APPROACH_BLOCKED,
+    BUDGET_EXHAUSTED,
     GOAL_IN_COLLISION,
     NO_PATH,
     START_INVALID,
@@ -31,9 +34,9 @@ from bishtorch.plan.trajopt import (
 )
 from bishtorch.plan.validate import densify, path_valid, validate_paths
 
-__all__ = ["APPROACH_BLOCKED", "GOAL_IN_COLLISION", "NO_PATH", "START_INVALID", "SUCCESS", "UNREACHABLE",
-           "CollisionCfg", "CollisionModel", "DistanceField", "IKCfg", "IKResult", "LinkSpheres", "PlanCfg",
-           "PlanResult", "RRTCfg", "SphereFitCfg", "TrajOptCfg", "approach_poses", "clear_near_points",
-           "collision_primitives", "densify", "fit_link_spheres", "obstacle_mask", "optimize_trajectories",
-           "path_valid", "plan_grasp", "plan_joint_path", "rrt_connect", "sample_configurations", "solve_ik",
-           "validate_paths"]
+__all__ = ["APPROACH_BLOCKED", "BUDGET_EXHAUSTED", "GOAL_IN_COLLISION", "NO_PATH", "START_INVALID", "SUCCESS",
+           "UNREACHABLE", "CollisionCfg", "CollisionModel", "DistanceField", "IKCfg", "IKResult", "LinkSpheres",
+           "OMPLCfg", "PlanCfg", "PlanResult", "RRTCfg", "SphereFitCfg", "TrajOptCfg", "approach_poses",
+           "clear_near_points", "collision_primitives", "densify", "fit_link_spheres", "obstacle_mask", "ompl_connect",
+           "optimize_trajectories", "path_valid", "plan_grasp", "plan_joint_path", "rrt_connect",
+           "sample_configurations", "solve_ik", "validate_paths"]

@@ -10,6 +10,7 @@ segment is valid) and validated once more as a whole.
 """
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,7 +112,8 @@ def _shortcut(model, path: list[np.ndarray], cfg: RRTCfg, rng, dt, dev) -> list[
     return path
 
 
-def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RRTCfg = RRTCfg()) -> Tensor | None:
+def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RRTCfg = RRTCfg(),
+                deadline: float | None = None) -> Tensor | None:
     """Plan a collision-free joint path.
 
     Args:
@@ -119,10 +121,11 @@ def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RR
         q_start: ``[6]`` start configuration.
         q_goals: ``[G, 6]`` (or ``[6]``) goal configurations (any one will do).
         cfg: settings.
+        deadline: stop sampling at this :func:`time.perf_counter` time (``None``: only ``cfg.max_iters``).
 
     Returns:
         ``[N, 6]`` waypoints from ``q_start`` to one of the goals (dtype / device of ``q_start``), validated densely;
-        ``None`` if nothing was found within ``cfg.max_iters`` or an endpoint is invalid.
+        ``None`` if nothing was found within ``cfg.max_iters`` (or by ``deadline``) or an endpoint is invalid.
     """
     dt, dev = model.robot.dtype, model.robot.device
     goals = q_goals.reshape(-1, 6)
@@ -137,6 +140,8 @@ def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RR
     a_is_start = True
     path = None
     for _ in range(cfg.max_iters):
+        if deadline is not None and time.perf_counter() >= deadline:
+            break
         q_rand = lo + (hi - lo) * rng.random(6)
         i_new, _ = _steer(model, ta, q_rand, cfg.step, cfg.check_step, dt, dev, connect=False)
         if i_new >= 0:

@@ -10,7 +10,12 @@ The motion (paper Sec. III-E, with a torch optimiser instead of MoveIt's OMPL) i
 - transit (:func:`plan_joint_path`): the straight joint-space line if it is valid; else trajectory optimisation
   over ``num_seeds`` seeds (straight lines to the best goal configurations plus smooth random bumps), cost =
   collision hinge (waypoints and midpoints) + squared finite-difference velocity and acceleration + joint-limit
-  hinge, Adam; else RRT-Connect (:mod:`bishtorch.plan.rrt`).
+  hinge, Adam; else a sampling planner (``PlanCfg.sampler``): OMPL's RRT-Connect (:mod:`bishtorch.plan.sampling`,
+  the default) or the hand-written one (:mod:`bishtorch.plan.rrt`).
+
+Planning budget (``PlanCfg.budget_s``, wall-clock seconds per :func:`plan_grasp` call, ``None`` = none): the loop
+over the grasps, the optimiser's iterations and the sampler's time all stop when it is spent, and the result is
+:data:`BUDGET_EXHAUSTED` (unless a plan was found first).
 
 Every returned trajectory has passed :func:`~bishtorch.plan.validate.validate_paths` (dense, every joint step at
 most ``check_step``, collisions and limits); otherwise the result is a failure with its cause in ``status``.
@@ -20,6 +25,7 @@ Poses are in the robot base frame (the frame of the occupancy grid).
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 from torch import Tensor
@@ -27,11 +33,12 @@ from torch import Tensor
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.rrt import RRTCfg, rrt_connect
+from bishtorch.plan.sampling import OMPLCfg, ompl_connect
 from bishtorch.plan.validate import validate_paths
 
 __all__ = ["PlanCfg", "PlanResult", "TrajOptCfg", "approach_poses", "optimize_trajectories", "plan_grasp",
            "plan_joint_path", "SUCCESS", "START_INVALID", "UNREACHABLE", "GOAL_IN_COLLISION", "APPROACH_BLOCKED",
-           "NO_PATH"]
+           "NO_PATH", "BUDGET_EXHAUSTED"]
 
 SUCCESS = "success"
 START_INVALID = "start in collision or outside the joint limits"
@@ -39,6 +46,7 @@ UNREACHABLE = "unreachable"
 GOAL_IN_COLLISION = "goal in collision"
 APPROACH_BLOCKED = "approach blocked"
 NO_PATH = "no collision-free trajectory"
+BUDGET_EXHAUSTED = "planning budget exhausted"
 
 
 @dataclass(frozen=True)
@@ -76,7 +84,11 @@ class PlanCfg:
     Attributes:
         ik: IK of the pre-grasp (``ik.frame`` is the frame placed on the grasp poses).
         trajopt: the optimiser.
-        rrt: the fallback; ``None`` disables it.
+        sampler: the sampling fallback after the optimiser: ``"ompl"`` (OMPL's RRT-Connect, :attr:`ompl`),
+            ``"rrt"`` (the hand-written RRT-Connect, :attr:`rrt`) or ``None`` (none).
+        ompl: OMPL settings.
+        rrt: hand-written RRT-Connect settings; ``None`` also disables the fallback when ``sampler = "rrt"``.
+        budget_s: wall-clock budget of one :func:`plan_grasp` call [s] (module docstring); ``None`` = unlimited.
         approach_distance: pre-grasp offset behind the grasp along the approach axis [m].
         approach_steps: IK poses on the approach segment (plus the pre-grasp).
         max_joint_jump: largest joint change between neighbouring approach poses [rad].
@@ -86,12 +98,21 @@ class PlanCfg:
 
     ik: IKCfg = field(default_factory=IKCfg)
     trajopt: TrajOptCfg = field(default_factory=TrajOptCfg)
+    sampler: Literal["ompl", "rrt"] | None = "ompl"
+    ompl: OMPLCfg = field(default_factory=OMPLCfg)
     rrt: RRTCfg | None = field(default_factory=RRTCfg)
+    budget_s: float | None = None
     approach_distance: float = 0.10
     approach_steps: int = 10
     max_joint_jump: float = 0.2
     max_goals: int = 4
     check_step: float = math.radians(1.0)
+
+    def __post_init__(self):
+        if self.sampler not in ("ompl", "rrt", None):
+            raise ValueError(f"sampler must be 'ompl', 'rrt' or None, not {self.sampler!r}")
+        if self.budget_s is not None and not self.budget_s > 0:
+            raise ValueError(f"budget_s must be positive or None, not {self.budget_s}")
 
 
 @dataclass
@@ -100,12 +121,13 @@ class PlanResult:
 
     Attributes:
         status: :data:`SUCCESS` or the failure cause (:data:`UNREACHABLE`, :data:`GOAL_IN_COLLISION`,
-            :data:`APPROACH_BLOCKED`, :data:`NO_PATH`, :data:`START_INVALID`).
+            :data:`APPROACH_BLOCKED`, :data:`NO_PATH`, :data:`START_INVALID`, :data:`BUDGET_EXHAUSTED`).
         q: ``[N, 6]`` waypoints start -> pre-grasp -> grasp (``None`` on failure); validated densely.
         approach_start: index of the pre-grasp waypoint in ``q`` (the approach follows it).
-        method: ``straight``, ``trajopt`` or ``rrt_connect`` for the transit (``""`` on failure).
+        method: ``straight``, ``trajopt``, ``ompl`` or ``rrt_connect`` for the transit (``""`` on failure).
         grasp_index: which of the given grasps was planned (``-1`` on failure).
         seconds: wall time per phase.
+        num_tried: grasps whose planning began (the rest were skipped: budget spent, or a plan found).
     """
 
     status: str
@@ -114,6 +136,7 @@ class PlanResult:
     method: str = ""
     grasp_index: int = -1
     seconds: dict = field(default_factory=dict)
+    num_tried: int = 0
 
     @property
     def success(self) -> bool:
@@ -143,9 +166,11 @@ def _trajectory_cost(model: CollisionModel, q: Tensor, cfg: TrajOptCfg) -> tuple
 
 
 def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: TrajOptCfg = TrajOptCfg(),
-                          check_step: float = math.radians(1.0)) -> tuple[Tensor | None, dict]:
+                          check_step: float = math.radians(1.0), deadline: float | None = None
+                          ) -> tuple[Tensor | None, dict]:
     """Optimise ``B`` seeds from ``q_start [6]`` to the goals ``q_goals [G, 6]`` (seed ``b`` ends at goal
-    ``b mod G``); return the valid trajectory of lowest cost, ``[W, 6]``, or ``None``; and some statistics."""
+    ``b mod G``); return the valid trajectory of lowest cost, ``[W, 6]``, or ``None``; and some statistics
+    (``budget_exhausted``: stopped at ``deadline``, a :func:`time.perf_counter` time, before ``cfg.iters``)."""
     dt, dev = model.robot.dtype, model.robot.device
     q0 = q_start.to(dtype=dt, device=dev).reshape(6)
     goals = q_goals.to(dtype=dt, device=dev).reshape(-1, 6)
@@ -159,9 +184,12 @@ def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tenso
     x = init[:, 1:-1].clone().requires_grad_(True)
     adam = _Adam(x, cfg.lr)
     ends0, ends1 = q0.expand(B, 1, 6), gb[:, None]
-    stats = {"iters": 0, "validated": 0}
+    stats = {"iters": 0, "validated": 0, "budget_exhausted": False}
     best = None
     for it in range(cfg.iters + 1):
+        if deadline is not None and time.perf_counter() >= deadline:
+            stats["budget_exhausted"] = True
+            break
         q = torch.cat([ends0, x, ends1], dim=1)
         total, col = _trajectory_cost(model, q, cfg)
         if it % cfg.check_every == 0 or it == cfg.iters:
@@ -182,10 +210,12 @@ def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tenso
     return best, stats
 
 
-def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: PlanCfg = PlanCfg()
-                    ) -> tuple[Tensor | None, str, dict]:
+def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: PlanCfg = PlanCfg(),
+                    deadline: float | None = None) -> tuple[Tensor | None, str, dict]:
     """Transit ``q_start [6]`` -> one of ``q_goals [G, 6]`` (tried in order): straight line, else trajectory
-    optimisation, else RRT-Connect. Returns ``(waypoints [N, 6] or None, method, statistics)``."""
+    optimisation, else the sampler (``cfg.sampler``); the optimiser and the sampler stop at ``deadline`` (a
+    :func:`time.perf_counter` time; ``stats["budget_exhausted"]`` tells). Returns ``(waypoints [N, 6] or None,
+    method, statistics)``."""
     dt, dev = model.robot.dtype, model.robot.device
     q0 = q_start.to(dtype=dt, device=dev).reshape(6)
     goals = q_goals.to(dtype=dt, device=dev).reshape(-1, 6)
@@ -195,16 +225,31 @@ def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg
     if bool(ok.any()):
         return lines[int(torch.nonzero(ok)[0, 0])], "straight", stats
     t0 = time.perf_counter()
-    path, stats["trajopt"] = optimize_trajectories(model, q0, goals, cfg.trajopt, cfg.check_step)
+    path, stats["trajopt"] = optimize_trajectories(model, q0, goals, cfg.trajopt, cfg.check_step, deadline)
     stats["trajopt_s"] = time.perf_counter() - t0
     if path is not None:
         return path, "trajopt", stats
-    if cfg.rrt is not None:
+    left = None if deadline is None else deadline - time.perf_counter()
+    if left is not None and left <= 0:
+        stats["budget_exhausted"] = True
+        return None, "", stats
+    if cfg.sampler == "ompl":
         t0 = time.perf_counter()
-        path = rrt_connect(model, q0, goals, cfg.rrt)
+        path, stats["ompl"] = ompl_connect(model, q0, goals, cfg.ompl, time_limit=left)
+        stats["ompl_s"] = time.perf_counter() - t0
+        if path is not None:
+            return path, "ompl", stats
+        # timed out on the budget (not on its own limit)
+        if left is not None and left < cfg.ompl.time_limit and stats["ompl"]["timed_out"]:
+            stats["budget_exhausted"] = True
+    elif cfg.sampler == "rrt" and cfg.rrt is not None:
+        t0 = time.perf_counter()
+        path = rrt_connect(model, q0, goals, cfg.rrt, deadline=deadline)
         stats["rrt_s"] = time.perf_counter() - t0
         if path is not None:
             return path, "rrt_connect", stats
+        if deadline is not None and time.perf_counter() >= deadline:
+            stats["budget_exhausted"] = True
     return None, "", stats
 
 
@@ -220,7 +265,9 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
 
     Returns:
         :class:`PlanResult`; on failure ``status`` is the cause for the last grasp tried (or, when no grasp got
-        as far, the most advanced failure: unreachable < goal in collision < approach blocked < no path).
+        as far, the most advanced failure: unreachable < goal in collision < approach blocked < no path);
+        :data:`BUDGET_EXHAUSTED` when ``cfg.budget_s`` ran out before a plan was found (grasps left untried, or
+        the optimiser / sampler cut short).
     """
     robot = model.robot
     dt, dev = robot.dtype, robot.device
@@ -228,6 +275,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     grasps = grasps.to(dtype=dt, device=dev).reshape(-1, 4, 4)
     secs: dict = {}
     t0 = time.perf_counter()
+    deadline = None if cfg.budget_s is None else t0 + cfg.budget_s
     if bool(model.in_collision(q0[None])[0]) or not bool(robot.within_limits(q0[None], tol=1e-6)[0]):
         return PlanResult(START_INVALID, seconds={"check_start": time.perf_counter() - t0})
     G, K = grasps.shape[0], cfg.approach_steps + 1
@@ -236,9 +284,15 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     secs["ik"] = time.perf_counter() - t0
     rank = [UNREACHABLE, GOAL_IN_COLLISION, APPROACH_BLOCKED, NO_PATH]
     worst = 0
+    exhausted = False
+    tried = 0
     for g in range(G):
         if not bool(pre.reachable[g]):
             continue
+        if deadline is not None and time.perf_counter() >= deadline:
+            exhausted = True
+            break
+        tried += 1
         t1 = time.perf_counter()
         sols = pre.q[g][pre.converged[g]]
         sols = sols[(sols - q0).norm(dim=1).argsort()]
@@ -266,19 +320,24 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
             worst = max(worst, 2)
             continue
         t1 = time.perf_counter()
-        path, method, stats = plan_joint_path(model, q0, qa[idx, 0], cfg)
+        path, method, stats = plan_joint_path(model, q0, qa[idx, 0], cfg, deadline)
         secs[f"transit_{g}"] = time.perf_counter() - t1
         secs.update({f"{k}_{g}": v for k, v in stats.items()})
         if path is None:
             worst = 3
+            if stats.get("budget_exhausted"):
+                exhausted = True
+                break
             continue
         i_goal = int(((qa[idx, 0] - path[-1]).norm(dim=1)).argmin())
         approach = qa[idx[i_goal]]
         q = torch.cat([path, approach[1:]])
         secs["total"] = time.perf_counter() - t0
-        return PlanResult(SUCCESS, q.to(q_start.dtype), path.shape[0] - 1, method, g, secs)
+        return PlanResult(SUCCESS, q.to(q_start.dtype), path.shape[0] - 1, method, g, secs, tried)
     secs["total"] = time.perf_counter() - t0
-    return PlanResult(rank[worst], seconds=secs)
+    if exhausted:
+        secs["budget_s"] = cfg.budget_s
+    return PlanResult(BUDGET_EXHAUSTED if exhausted else rank[worst], seconds=secs, num_tried=tried)
 
 
 class _Adam:

@@ -1,8 +1,27 @@
 """The planning tests run many small tensor ops: one torch thread avoids two threads waiting on each other on a
-shared 2-core machine (the results do not depend on it)."""
+shared 2-core machine (the results do not depend on it). Shared fixtures: the robot, the scan end, the wall
+scene (:data:`tests.plan.scenes.WALL`)."""
 
 import pytest
+import torch
 
+from bishtorch.robot.kinematics import Robot
 from tests.conftest import one_torch_thread
+from tests.plan.scenes import Q_SCAN_END, WALL, box_grid, model_for
 
 _one_thread = pytest.fixture(autouse=True, scope="module")(one_torch_thread)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.load(dtype=torch.float32)
+
+
+@pytest.fixture(scope="module")
+def q0():
+    return torch.tensor(Q_SCAN_END)
+
+
+@pytest.fixture(scope="module")
+def wall_model(robot):
+    return model_for(robot, box_grid([WALL]))

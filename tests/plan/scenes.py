@@ -8,6 +8,7 @@ from bishtorch.scene.occupancy import OccupancyCfg, OccupancyGrid
 
 # The scan path's last configuration (ScanPathCfg defaults): camera above the table's +y corner.
 Q_SCAN_END = (-0.6497, 0.2558, -2.1516, -2.1547, -1.1454, 3.9594)
+WALL = ((0.6, 0.0, 0.0), (1.3, 0.1, 0.45))  # between the scan end (y ~ +0.37) and the goal (y = -0.2)
 
 
 def box_grid(boxes=(), resolution: float = 0.04, table: bool = True, unknown=()) -> OccupancyGrid:
@@ -41,4 +42,4 @@ def model_for(robot: Robot, grid: OccupancyGrid, clear_points=None,
     return CollisionModel(robot, field, cfg)
 
 
-__all__ = ["Q_SCAN_END", "box_grid", "down_pose", "model_for", "obstacle_mask"]
+__all__ = ["Q_SCAN_END", "WALL", "box_grid", "down_pose", "model_for", "obstacle_mask"]

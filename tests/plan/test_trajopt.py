@@ -3,7 +3,6 @@ RRT-Connect fallback, dense (swept) validation."""
 
 import math
 
-import pytest
 import torch
 
 from bishtorch.plan.ik import IKCfg, solve_ik
@@ -22,27 +21,11 @@ from bishtorch.plan.trajopt import (
     plan_grasp,
 )
 from bishtorch.plan.validate import densify, path_valid, validate_paths
-from bishtorch.robot.kinematics import Robot, pose_error
+from bishtorch.robot.kinematics import pose_error
 from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose, model_for
 
-WALL = ((0.6, 0.0, 0.0), (1.3, 0.1, 0.45))  # between the scan end (y ~ +0.37) and the goal (y = -0.2)
 GOAL = (0.95, -0.2, 0.12)
 FINE = math.radians(0.25)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Robot.load(dtype=torch.float32)
-
-
-@pytest.fixture(scope="module")
-def q0():
-    return torch.tensor(Q_SCAN_END)
-
-
-@pytest.fixture(scope="module")
-def wall_model(robot):
-    return model_for(robot, box_grid([WALL]))
 
 
 def _assert_collision_free(model, q):
@@ -88,7 +71,7 @@ class TestPlanGrasp:
         q_pre = _pre_grasp_solution(robot, q0)
         assert not path_valid(wall_model, torch.stack([q0, q_pre]))  # the box blocks the straight line
         res = plan_grasp(wall_model, q0, down_pose(GOAL).float())
-        assert res.status == SUCCESS and res.method in ("trajopt", "rrt_connect")
+        assert res.status == SUCCESS and res.method in ("trajopt", "ompl", "rrt_connect")
         _assert_collision_free(wall_model, res.q)
 
     def test_optimiser_bends_a_blocked_line(self, robot, q0, wall_model):
