@@ -6,8 +6,8 @@ The model (:func:`grasp_model_xml`, built as MJCF text; ``mujoco`` is imported l
 - **object**: one free body; its :class:`Piece` s are MuJoCo primitives (box, cylinder, sphere, capsule) where the
   part is one, else mesh geoms. A MuJoCo mesh geom collides as its **convex hull**, so a part mesh is first split
   into its connected components (:func:`pieces_from_mesh`: the procedural objects' parts are separate closed
-  sub-meshes, e.g. the four legs); a non-convex component (a cup's handle loop) becomes its hull unless convex
-  pieces are given (e.g. from CoACD). Every geom keeps its part label. The object's mass is
+  sub-meshes, e.g. the four legs); a non-convex component (a cup's handle loop) becomes its hull, or, with
+  ``decompose="coacd"``, CoACD's convex pieces (cached on disk). Every geom keeps its part label. The object's mass is
   ``PhysicsCfg.object_mass`` (uniform density over the pieces' volumes);
 - **hand** (:class:`~bishtorch.grasp.hand.HandCfg`, hand frame: ``x`` approach, ``y`` closing, ``z`` hand axis,
   origin at the finger base): a palm box behind ``x = 0`` and two finger boxes on slide joints along ``y``, driven
@@ -25,14 +25,17 @@ fingers touch the requested part at the end. Every outcome is a :class:`PhysicsR
 >>> res = simulate_grasp([cyl], side_grasp((0.9, 0.0, 0.06), depth=0.045), part=0)  # doctest: +SKIP
 """
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from bishtorch.grasp.hand import HandCfg
+from bishtorch.paths import cache_dir
 
 __all__ = ["CAUSES", "COMPILE_FAILED", "HAND_COLLISION", "NOT_LIFTED", "NO_CONTACT", "PART_NOT_TOUCHED",
            "SIM_UNSTABLE", "SUCCESS", "PhysicsCfg", "PhysicsResult", "Piece", "grasp_model_xml", "pieces_from_mesh",
@@ -175,14 +178,28 @@ def _fmt(v) -> str:
     return " ".join(f"{float(a):.9g}" for a in np.ravel(v))
 
 
-def pieces_from_mesh(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray,
-                     min_faces: int = 4) -> list[Piece]:
-    """Mesh pieces of a part-labelled mesh (world coordinates): one per connected component of each label
-    (MuJoCo collides each as its convex hull; module docstring). Components with fewer than ``min_faces``
-    faces are dropped."""
+def pieces_from_mesh(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray, pose: np.ndarray | None = None,
+                     decompose: Literal["hull", "coacd"] = "hull", min_faces: int = 4, convex_tol: float = 0.9,
+                     coacd_threshold: float = 0.05, cache: Path | None = None) -> list[Piece]:
+    """Mesh pieces of a part-labelled mesh: one per connected component of each label, or, with
+    ``decompose="coacd"``, CoACD's convex pieces of every component whose volume is below ``convex_tol`` of its
+    hull's (a handle loop); MuJoCo collides each piece as its convex hull (module docstring).
+
+    Args:
+        vertices, faces, face_labels: the mesh (e.g. a :class:`~bishtorch.structures.LabeledMesh` in its canonical
+            frame, so that the cache serves every placement of the object).
+        pose: ``[4, 4]`` world <- mesh (default identity), stored in the pieces.
+        decompose: ``hull`` (fast) or ``coacd`` (needs the ``coacd`` package; seconds per non-convex component,
+            cached).
+        min_faces: components with fewer faces are dropped.
+        convex_tol: volume / hull-volume ratio at or above which a component counts as convex.
+        coacd_threshold: CoACD's concavity threshold.
+        cache: folder of the CoACD results (default ``<cache>/coacd``, :func:`bishtorch.paths.cache_dir`).
+    """
     import trimesh
     from scipy.spatial import ConvexHull, QhullError
 
+    pose = np.eye(4) if pose is None else np.asarray(pose, np.float64)
     out = []
     for lab in np.unique(face_labels):
         sub = trimesh.Trimesh(vertices, faces[face_labels == lab], process=False)
@@ -191,11 +208,37 @@ def pieces_from_mesh(vertices: np.ndarray, faces: np.ndarray, face_labels: np.nd
                 continue
             v = np.asarray(comp.vertices, np.float64)
             try:  # only the hull's vertices: what MuJoCo keeps anyway, and a much shorter MJCF text
-                v = v[ConvexHull(v).vertices]
+                hull = ConvexHull(v)
             except QhullError:  # flat or degenerate: left to MuJoCo (its compile error is a named failure)
-                pass
-            out.append(Piece(int(lab), "mesh", vertices=v))
+                out.append(Piece(int(lab), "mesh", pose=pose, vertices=v))
+                continue
+            if decompose == "coacd" and abs(comp.volume) < convex_tol * hull.volume:
+                for cv in _coacd_pieces(v, np.asarray(comp.faces), coacd_threshold, cache):
+                    out.append(Piece(int(lab), "mesh", pose=pose, vertices=cv))
+            else:
+                out.append(Piece(int(lab), "mesh", pose=pose, vertices=v[hull.vertices]))
     return out
+
+
+def _coacd_pieces(v: np.ndarray, f: np.ndarray, threshold: float, cache: Path | None) -> list[np.ndarray]:
+    """CoACD's convex pieces (vertex arrays) of one closed mesh, cached by the mesh's bytes and the settings."""
+    import coacd
+
+    key = hashlib.sha1(np.ascontiguousarray(v, np.float64).tobytes() + np.ascontiguousarray(f, np.int64).tobytes()
+                       + f"{threshold}|coacd-1.0.14".encode()).hexdigest()
+    folder = Path(cache) if cache is not None else cache_dir() / "coacd"
+    path = folder / f"{key}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return [z[f"p{i}"] for i in range(len(z.files))]
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(v, f), threshold=threshold, seed=0)
+    pieces = [np.asarray(pv, np.float64) for pv, _ in parts]
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **{f"p{i}": p for i, p in enumerate(pieces)})
+    tmp.replace(path)
+    return pieces
 
 
 def grasp_model_xml(pieces: list[Piece], grasp: np.ndarray, hand: HandCfg, cfg: PhysicsCfg) -> str:

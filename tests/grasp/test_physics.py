@@ -107,3 +107,27 @@ def test_core_works_without_mujoco():
                          timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == COMPILE_FAILED
+
+
+class TestCoACD:
+    def test_ring_wall_grasp_needs_convex_pieces(self, tmp_path, monkeypatch):
+        """A finger inside a ring's hole is inside the ring's hull (one mesh geom) but free of CoACD's pieces."""
+        coacd = pytest.importorskip("coacd")
+        trimesh = pytest.importorskip("trimesh")
+        ring = trimesh.creation.annulus(r_min=0.03, r_max=0.04, height=0.03, sections=24)
+        V, F = np.asarray(ring.vertices), np.asarray(ring.faces)
+        L = np.zeros(len(F), dtype=np.int64)
+        pose = _at((0.9, 0.0, 0.015))
+        grasp = side_grasp((0.9, 0.035, 0.015), depth=0.05, approach=(0, 0, -1), closing=(0, 1, 0))  # pinch the wall
+        hull = pieces_from_mesh(V, F, L, pose=pose)
+        assert len(hull) == 1 and simulate_grasp(hull, grasp, part=0).cause == HAND_COLLISION
+        pieces = pieces_from_mesh(V, F, L, pose=pose, decompose="coacd", cache=tmp_path)
+        assert len(pieces) > 2 and len(list(tmp_path.glob("*.npz"))) == 1
+        assert simulate_grasp(pieces, grasp, part=0).success
+
+        def no_coacd(*a, **k):
+            raise AssertionError("CoACD ran again: the cache was not used")
+
+        monkeypatch.setattr(coacd, "run_coacd", no_coacd)
+        again = pieces_from_mesh(V, F, L, pose=pose, decompose="coacd", cache=tmp_path)
+        assert all(np.array_equal(a.vertices, b.vertices) for a, b in zip(pieces, again, strict=True))
