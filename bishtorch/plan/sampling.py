@@ -30,7 +30,7 @@ from torch import Tensor
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.validate import densify, path_valid
 
-__all__ = ["OMPLCfg", "ompl_connect"]
+__all__ = ["OMPLCfg", "ompl_connect", "seed_ompl"]
 
 _SEEDED: list[int] = []  # the seed given to OMPL in this process (at most one)
 

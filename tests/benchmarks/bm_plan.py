@@ -13,7 +13,10 @@ end (:data:`~tests.plan.scenes.Q_SCAN_END`) and the object. Timed:
 - ``plan_free``: the same grasp without the wall (the straight line is valid);
 - ``trajopt_forced``: :func:`~bishtorch.plan.trajopt.optimize_trajectories` with noise-free seeds (the blocked
   straight line must be bent by Adam);
-- ``rrt``: :func:`~bishtorch.plan.rrt.rrt_connect` alone on the wall scene.
+- ``rrt``: :func:`~bishtorch.plan.rrt.rrt_connect` alone on the wall scene;
+- ``ompl``: :func:`~bishtorch.plan.sampling.ompl_connect` (OMPL's RRT-Connect, simplified) alone on the same
+  problem, in the same run; ``ompl_raw`` without the simplification. For both samplers the JSON also holds the
+  joint-space length of the returned path (``length_rad``, median over the repeats' paths, each a fresh search).
 
 Each is timed with 1 torch thread and with the default count (the machine has 2 cores shared with other jobs).
 """
@@ -26,6 +29,7 @@ import torch
 from bishtorch.plan.collision import CollisionModel, DistanceField
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.rrt import RRTCfg, rrt_connect
+from bishtorch.plan.sampling import OMPLCfg, ompl_connect
 from bishtorch.plan.trajopt import PlanCfg, TrajOptCfg, approach_poses, optimize_trajectories, plan_grasp
 from bishtorch.robot.kinematics import Robot
 from tests.benchmarks.common import cpu_only_args, time_fn, write_result
@@ -58,11 +62,32 @@ def _grasps(n: int = 20) -> torch.Tensor:
     return torch.stack(out)
 
 
+def _length(path) -> float:
+    return float("nan") if path is None else float((path[1:] - path[:-1]).norm(dim=1).sum())
+
+
+def _sampler_row(fn, repeats: int) -> dict:
+    """Time ``fn() -> (path | None, status)`` (each call a fresh search); found count, the statuses of the misses,
+    median path length."""
+    outs = []
+    t = time_fn(lambda: outs.append(fn()), repeats=repeats)
+    found = [p for p, _ in outs if p is not None]
+    lengths = sorted(_length(p) for p in found)
+    return {**_ms(t), "found": len(found), "calls": len(outs), "misses": [s for p, s in outs if p is None],
+            "length_rad": lengths[len(lengths) // 2] if lengths else None,
+            "waypoints": int(found[-1].shape[0]) if found else 0}
+
+
+def _ompl(model, q0, q_pre, cfg: OMPLCfg):
+    path, stats = ompl_connect(model, q0, q_pre[None], cfg)
+    return path, f"{stats['status']} after {stats['solve_s']:.2f} s"
+
+
 def _ms(t: dict) -> dict:
     return {"median_ms": 1e3 * t["median_s"], "iqr_ms": 1e3 * t["iqr_s"], "n": t["n"]}
 
 
-def run(repeats: int = 3, threads=(1, None)) -> dict:
+def run(repeats: int = 5, threads=(1, None)) -> dict:
     """Time the stages (module docstring); returns the JSON payload."""
     robot = Robot.load(dtype=torch.float32)
     q0 = torch.tensor(Q_SCAN_END)
@@ -94,9 +119,12 @@ def run(repeats: int = 3, threads=(1, None)) -> dict:
         path, stats = optimize_trajectories(models["wall"], q0, q_pre[None], forced)
         t = time_fn(lambda c=forced: optimize_trajectories(models["wall"], q0, q_pre[None], c), repeats=repeats)
         row["trajopt_forced"] = {**_ms(t), "found": path is not None, **stats}
-        path = rrt_connect(models["wall"], q0, q_pre, RRTCfg())
-        row["rrt"] = {**_ms(time_fn(lambda: rrt_connect(models["wall"], q0, q_pre, RRTCfg()), repeats=repeats)),
-                      "found": path is not None, "waypoints": 0 if path is None else int(path.shape[0])}
+        # the samplers on the same problem in this run; each RRT call gets the next seed (a fresh search, as OMPL's)
+        seeds = iter(range(10**6))
+        row["rrt"] = _sampler_row(
+            lambda s=seeds: (rrt_connect(models["wall"], q0, q_pre, RRTCfg(seed=next(s))), "not found"), repeats)
+        row["ompl"] = _sampler_row(lambda: _ompl(models["wall"], q0, q_pre, OMPLCfg()), repeats)
+        row["ompl_raw"] = _sampler_row(lambda: _ompl(models["wall"], q0, q_pre, OMPLCfg(simplify=False)), repeats)
         res["runs"].append(row)
     torch.set_num_threads(default_threads)
     return res
@@ -111,6 +139,9 @@ def main(argv=None):
             f"{k} {v['median_ms']:.0f} ms" for k, v in row.items() if isinstance(v, dict) and "median_ms" in v))
         for k in ("plan_wall", "plan_free"):
             print(f"  {k}: {row[k]['status']} via {row[k]['method']}")
+        for k in ("rrt", "ompl", "ompl_raw"):
+            print(f"  {k}: found {row[k]['found']}/{row[k]['calls']} (misses: {row[k]['misses']}), median length "
+                  f"{row[k]['length_rad']} rad")
     print(f"wrote {path}")
 
 
