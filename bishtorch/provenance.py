@@ -9,6 +9,8 @@ import platform
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib import metadata as _pkg
 from pathlib import Path
 
@@ -72,19 +74,29 @@ def metadata(device: torch.device | str = "cpu") -> dict:
     return meta
 
 
-def write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` atomically (a temporary file in the same folder, then a rename); creates the folder."""
+@contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """The one atomic write: yields a temporary path in ``path``'s folder (created), renamed onto ``path`` when the
+    block ends, removed when it raises. ``suffix``: the temporary file's ending (a writer that picks the format
+    from it needs ``path``'s own suffix)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
+        yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
+
+
+def write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` atomically (:func:`atomic_path`: a temporary file in the same folder, then a rename); creates
+    the folder."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
 
 
 def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:

@@ -1,11 +1,11 @@
 """Pictures: label palette, image grids, side-by-side comparisons (uint8 RGB arrays, written with OpenCV)."""
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from bishtorch.provenance import write_bytes
 
 # Label colours (RGB), none near white: white (all channels >= 250) is the background in the released code.
 PALETTE = np.array([
@@ -60,8 +60,4 @@ def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     ok, buf = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR))
     if not ok:
         raise OSError(f"{path}: PNG encoding failed")
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "wb") as f:
-        f.write(buf.tobytes())
-    os.replace(tmp, path)
-    return path
+    return write_bytes(path, buf.tobytes())

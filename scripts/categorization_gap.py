@@ -33,8 +33,8 @@ import torch
 from tqdm.auto import tqdm
 
 from bishtorch.cli.hydra_compose import compose
+from bishtorch.cli.settings import EvalCfg
 from bishtorch.config.convert import build
-from bishtorch.config.schema import EvalCfg
 from bishtorch.data.dataset import ObjectDataset, stratified_folds
 from bishtorch.eval.protocol import build_view_store, fold_bank
 from bishtorch.ops.slab_dp import INF_COST

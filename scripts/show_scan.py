@@ -16,17 +16,8 @@ import torch
 
 from bishtorch.data.procedural import make_object
 from bishtorch.io.clouds import write_point_cloud
-from bishtorch.scene import (
-    NoiseCfg,
-    apply_noise,
-    backproject,
-    load_camera_cfg,
-    load_scan_cfg,
-    make_scan_path,
-    make_scene,
-    render_depth,
-    transform_points,
-)
+from bishtorch.scene import NoiseCfg, apply_noise, load_scan_cfg, make_scan_path, make_scene, render_depth
+from bishtorch.sensor import backproject, load_camera_cfg, transform_points
 from bishtorch.viz import PALETTE, image_grid, put_title, write_png
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,17 +4,17 @@ import pytest
 
 from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.demo import build_settings as build_demo_settings
-from bishtorch.cli.grasp import GraspCfg
+from bishtorch.cli.settings import GraspCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.cli.rd_build import RDBuildCfg
-from bishtorch.cli.scene import SegmentSceneCfg
+from bishtorch.cli.settings import SegmentSceneCfg
+from bishtorch.cli.settings import DemoCfg, EvalCfg
 from bishtorch.cli.trials import make_cfg as make_trials_cfg
 from bishtorch.config.convert import ConfigError, build
-from bishtorch.config.schema import DemoCfg, EvalCfg
 from bishtorch.eval.trials import TrialsCfg
 from bishtorch.grasp.hand import HandCfg
-from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
+from bishtorch.sensor.camera import CameraCfg
 
 SCHEMAS = {"demo": DemoCfg, "train": TrainRunCfg, "evaluate": EvalCfg, "rd_build": RDBuildCfg,
            "scene": SegmentSceneCfg, "trials": TrialsCfg, "grasp": GraspCfg}

@@ -2,7 +2,7 @@
 
 import pytest
 
-from bishtorch.golden import cli, distances, rows, slabs
+from bishtorch.testing.golden import cli, distances, rows, slabs
 
 
 @pytest.mark.parametrize("module", [rows, slabs, distances], ids=["rows", "slabs", "distances"])
@@ -26,7 +26,7 @@ def test_cli_reports_missing_checker(golden_root, tmp_path, capsys):
     assert out[0].startswith("rows: ") and "cases agree" in out[0]
     assert out[-1].startswith("golden: ") and out[-1].endswith("cases agree")
     try:
-        import bishtorch.golden.excluded  # noqa: F401  (another engineer's module, may exist)
+        import bishtorch.testing.golden.excluded  # noqa: F401  (another engineer's module, may exist)
     except ModuleNotFoundError:
         assert "excluded: not implemented" in out and code == 1
 
@@ -37,8 +37,8 @@ def test_transfer_set_slabs_agree(golden_root):
     get wrong.)"""
     import numpy as np
 
-    from bishtorch.golden.slabs import slab_mismatch, slabs_from_npz
     from bishtorch.ops.slabs import cut_slabs
+    from bishtorch.testing.golden.slabs import slab_mismatch, slabs_from_npz
 
     path = golden_root / "transfer" / "transfer.npz"
     if not path.is_file():

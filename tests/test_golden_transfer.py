@@ -2,7 +2,7 @@
 
 import pytest
 
-from bishtorch.golden import excluded, pipeline, transfer
+from bishtorch.testing.golden import excluded, pipeline, transfer
 
 
 def _dir(root, name):

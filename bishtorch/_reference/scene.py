@@ -1,9 +1,9 @@
 """Slow, obvious twins of the scene-side kernels (plain Python loops; tiny inputs only).
 
-- :func:`vote_labels_naive` -- :func:`bishtorch.scene.fusion.vote_labels`
-- :func:`occupancy_naive` -- :meth:`bishtorch.scene.occupancy.OccupancyGrid.integrate` (+ states)
-- :func:`euclidean_clusters_naive` -- :func:`bishtorch.scene.clusters.euclidean_clusters`
-- :func:`viewpoint_filter_naive` -- :func:`bishtorch.scene.viewpoint_filter.viewpoint_filter`
+- :func:`vote_labels_naive` -- :func:`bishtorch.perception.fusion.vote_labels`
+- :func:`occupancy_naive` -- :meth:`bishtorch.perception.occupancy.OccupancyGrid.integrate` (+ states)
+- :func:`euclidean_clusters_naive` -- :func:`bishtorch.perception.clusters.euclidean_clusters`
+- :func:`viewpoint_filter_naive` -- :func:`bishtorch.perception.viewpoint_filter.viewpoint_filter`
 """
 
 import math

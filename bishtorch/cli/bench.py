@@ -1,7 +1,7 @@
 """``bishtorch bench [NAME ...] [--device cpu|cuda|auto]``: run benchmarks, write JSON, print medians.
 
-Benchmarks live in ``tests/benchmarks/bm_<NAME>.py`` (kept apart from the tests: pytest does not collect
-them); each has ``main(argv)`` (the same as ``python -m tests.benchmarks.bm_<NAME>``) that measures, prints a
+Benchmarks live in :mod:`bishtorch.benchmarks` (``bm_<NAME>.py``, kept apart from the tests: pytest does not collect
+them); each has ``main(argv)`` (the same as ``python -m bishtorch.benchmarks.bm_<NAME>``) that measures, prints a
 summary and writes ``experiments/benchmarks/<name>.json`` with the commit, versions, threads and device.
 """
 
@@ -9,12 +9,8 @@ import argparse
 import importlib
 import sys
 
+from bishtorch.benchmarks import available
 from bishtorch.device import resolve_device
-from bishtorch.paths import REPO_ROOT
-
-
-def available() -> list[str]:
-    return sorted(p.stem[3:] for p in (REPO_ROOT / "tests" / "benchmarks").glob("bm_*.py"))
 
 
 def main(argv: list[str]) -> int:
@@ -28,10 +24,8 @@ def main(argv: list[str]) -> int:
         print(f"bishtorch bench: unknown benchmark(s) {unknown}; available: {available()}", file=sys.stderr)
         return 2
     device = resolve_device(args.device)
-    if str(REPO_ROOT) not in sys.path:
-        sys.path.insert(0, str(REPO_ROOT))
     for name in names:
-        module = importlib.import_module(f"tests.benchmarks.bm_{name}")
+        module = importlib.import_module(f"bishtorch.benchmarks.bm_{name}")
         print(f"== {name} on {device}", flush=True)
         module.main(["--device", str(device)])
     return 0

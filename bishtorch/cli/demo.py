@@ -1,297 +1,70 @@
 """``bishtorch demo [overrides]``: the main job on the embedded default (procedural objects, no download).
 
-Generates a small part-labelled dataset, holds one object out, builds the BiSH-PA image bank from the others,
-renders the held-out object from the virtual views, categorizes and segments it, and writes under ``out_dir``:
-``silhouettes.png`` and ``labels.png`` (its views), ``segmentation.png`` (ground truth beside the transferred
-labels, per view), ``cloud.ply`` and ``cloud_predicted.ply`` (points coloured by part) and ``summary.json``.
-
-Then (``scene.enabled``, the default) the scene part: two procedural objects that are not in the bank (other shape
-seeds) are placed on the table and scanned along the default scan path (``configs/scan/default.yaml``, 8 poses per
-arc: 16 poses) by the Astra-S-like camera at half resolution (320 x 240, same field of view), with the depth
-noise; the scan is written as an MCAP recording and read back (the input of the rest, as ``bishtorch
-segment-scene`` reads it), TSDF-fused, the table plane removed, the objects clustered, and every cluster
-categorized and segmented by the viewpoint-aware BiSH-PA against the bank of all the dataset's objects (cached,
-so that ``segment-scene`` reuses it). Writes ``scene.png``, ``scene_segmented.ply``, ``scan.mcap`` (the recording
-with the derived data: fused map, clusters, parts) and the per-phase seconds under ``summary["scene"]``.
-``bishtorch segment-scene outputs/demo/scan.mcap`` gives the same clusters and labels.
-
-Then (``scene.grasp.enabled``, the default) the part-based grasping task on the demo scene, as ``bishtorch grasp``
-runs it on a recording (:mod:`bishtorch.cli.grasp`: occupancy grid of the scan, the start configuration at the
-last scan pose, grasps on the ``scene.grasp.part`` of the most confident ``scene.grasp.category`` cluster, IK and
-a collision-free motion): writes ``grasp.png`` and its outcome and per-phase seconds under
-``summary["scene"]["grasp"]``; a task failure is reported with its cause, never raised.
+Composes ``configs/demo.yaml`` into :class:`~bishtorch.cli.settings.DemoCfg`, ``DemoSceneCfg`` and ``DemoGraspCfg``
+and runs :func:`bishtorch.task.demo.run_demo` (what it does and writes: :mod:`bishtorch.task.demo`): a held-out
+object segmented against the bank of the others, then the scene part (a scanned two-object table, recorded, fused,
+clustered and segmented as ``bishtorch segment-scene`` does) and the grasping task on it (as ``bishtorch grasp``).
+A bad setting: one line on stderr, exit code 2; a task failure is reported in the summary, never raised.
 """
 
-import dataclasses
-import json
-import os
-import sys
-import time
-from pathlib import Path
 
-import numpy as np
-import torch
-
-from bishtorch import viz
-from bishtorch.cli.scene import DemoSceneCfg
+from bishtorch.cli.common import run_command
+from bishtorch.cli.scene import cluster_line
+from bishtorch.cli.settings import DemoCfg, DemoGraspCfg, DemoSceneCfg
 from bishtorch.config.convert import ConfigError, build
-from bishtorch.config.schema import DemoCfg
-from bishtorch.data.dataset import ObjectDataset
-from bishtorch.device import resolve_device
-from bishtorch.io.clouds import write_point_cloud
-from bishtorch.pipeline.render import label_images
-from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 
+__all__ = ["build_settings", "run", "main"]
 
-def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None, grasp=None) -> dict:
-    """Run the demo with typed settings (``scene``: the scene part, ``None`` or disabled = none; ``grasp``: the
-    task on the scene, a :class:`~bishtorch.cli.grasp.DemoGraspCfg`, ``None`` or disabled = none); returns the
-    summary written to ``summary.json``."""
-    device = resolve_device(cfg.device)
-    out = os.path.abspath(cfg.out_dir)
-    os.makedirs(out, exist_ok=True)
-    t0 = time.perf_counter()
-    dataset = ObjectDataset.from_cfg(cfg.data, progress=True)
-    names = dataset.names
-    holdout = cfg.holdout or names[0]
-    if holdout not in names:
-        raise ConfigError(f"holdout: no object named {holdout!r}; objects: {', '.join(names)}")
-    i = names.index(holdout)
-    cloud = dataset.cloud(i).to(device)
-    bank_clouds = [dataset.cloud(j).to(device) for j in range(len(dataset)) if j != i]
-    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
-    with_scene = scene is not None and scene.enabled
-    t_bank = time.perf_counter()
-    if with_scene:   # one bank of all objects (for the scene); the held-out object's is that bank without it
-        from bishtorch.cli.scene import bank_without, build_bank
-
-        full_bank, dist = build_bank([dataset.cloud(j).to(device) for j in range(len(dataset))], seg_cfg, True)
-        segmenter = BishSegmenter(bank_without(full_bank, dist, [holdout], cfg.bank), seg_cfg)
-    else:
-        segmenter = BishSegmenter.build(bank_clouds, seg_cfg, progress=True)
-    t_bank = time.perf_counter() - t_bank
-    t_pred = time.perf_counter()
-    test = segmenter.render_test([cloud])
-    scores = segmenter.categorize_views(test)[0]
-    c = int(scores.argmin())
-    pred = segmenter.segment_views(cloud, test, 0, c)
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-    t_pred = time.perf_counter() - t_pred
-    category_ok = pred.category == cloud.category
-    accuracy = float((pred.labels == cloud.labels).float().mean()) if category_ok else None
-    accuracy_voted = float((pred.labels_voted == cloud.labels).float().mean()) if category_ok else None
-
-    index = test.index[0]                                          # [V, H, W]
-    gt = label_images(test.index, cloud.labels[None])[0]           # [V, H, W]
-    predicted = label_images(test.index, pred.labels[None])[0]
-    ncols = 8 if index.shape[0] % 8 == 0 else 6
-    sil_png = viz.write_png(os.path.join(out, "silhouettes.png"), viz.put_title(
-        viz.image_grid(viz.silhouette_image(index.cpu().numpy() >= 0), ncols), f"{holdout}: silhouettes"))
-    lab_png = viz.write_png(os.path.join(out, "labels.png"), viz.put_title(
-        viz.image_grid(viz.colorize_labels(gt.cpu().numpy()), ncols),
-        f"{holdout}: ground-truth part labels ({', '.join(cloud.label_names)})"))
-    seg_png = viz.write_png(os.path.join(out, "segmentation.png"), _segmentation_picture(
-        gt.cpu().numpy(), predicted.cpu().numpy(), holdout, pred.category, accuracy))
-    colors = viz.PALETTE[cloud.labels.cpu().numpy() % len(viz.PALETTE)]
-    ply = write_point_cloud(os.path.join(out, "cloud.ply"), cloud.points.cpu().numpy(), colors,
-                            cloud.normals.cpu().numpy())
-    pred_colors = viz.colorize_labels(pred.labels.cpu().numpy()[None])[0]
-    ply_pred = write_point_cloud(os.path.join(out, "cloud_predicted.ply"), cloud.points.cpu().numpy(),
-                                 pred_colors, cloud.normals.cpu().numpy())
-    visible = torch.zeros(len(cloud), dtype=torch.bool, device=index.device)
-    visible[index[index >= 0]] = True
-    summary = {
-        "holdout": holdout,
-        "category": cloud.category,
-        "dataset": {"source": cfg.data.source, "objects": len(dataset), "categories": dataset.categories},
-        "points": len(cloud),
-        "predicted_category": pred.category,
-        "category_correct": category_ok,
-        "category_scores": {n: float(v) for n, v in zip(segmenter.bank.categories, scores.tolist(), strict=True)},
-        "point_accuracy": accuracy,
-        "point_accuracy_before_fusion": accuracy_voted,
-        "bank_objects": len(bank_clouds),
-        "bank_images": int(segmenter.bank.labels.shape[0]),
-        "prototypes": {segmenter.bank.categories[k]: [segmenter.bank.object_names[o] for o in ps]
-                       for k, ps in enumerate(segmenter.bank.prototypes)},
-        "mode": cfg.bish.mode,
-        "fusion": cfg.bish.fusion,
-        "views": int(index.shape[0]),
-        "image_size": list(index.shape[1:]),
-        "visible_point_fraction": float(visible.float().mean()),
-        "foreground_pixels_per_view": float((index >= 0).sum(dim=(1, 2)).float().mean()),
-        "bank_build_seconds": t_bank,
-        "predict_seconds": t_pred,
-        "total_seconds": time.perf_counter() - t0,
-        "device": str(device),
-        "files": [str(p) for p in (sil_png, lab_png, seg_png, ply, ply_pred)],
-    }
-    if with_scene:
-        summary["scene"] = _scene_part(cfg, scene, BishSegmenter(full_bank, seg_cfg), seg_cfg, out, grasp)
-        summary["files"] += summary["scene"]["files"]
-        summary["total_seconds"] = time.perf_counter() - t0
-    tmp = os.path.join(out, ".summary.json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(summary, f, indent=1)
-    os.replace(tmp, os.path.join(out, "summary.json"))
-    return summary
-
-
-def _scene_part(cfg: DemoCfg, sc: DemoSceneCfg, segmenter: BishSegmenter, seg_cfg: SegmenterCfg, out: str,
-                grasp=None) -> dict:
-    """Scan a two-object scene, record it, read it back, fuse, cluster, segment; write the scene files; then
-    (``grasp`` enabled) the grasping task on it."""
-    from bishtorch.cli.scene import _ground_truth, bank_cache_path, cluster_records, segment_scan, write_scene_files
-    from bishtorch.data.procedural import make_object
-    from bishtorch.scene.pipeline import simulate_scan
-    from bishtorch.scene.recording import read_recording, recording_to_scan, write_recording
-    from bishtorch.scene.scan_path import make_scan_path
-    from bishtorch.scene.tabletop import make_scene
-
-    sec: dict[str, float] = {}
-    t = time.perf_counter()
-    bank_path = segmenter.save(bank_cache_path(cfg.data, seg_cfg))      # for segment-scene
-    sec["bank_save"] = time.perf_counter() - t
-    t = time.perf_counter()
-    try:
-        path = make_scan_path(sc.scan)
-    except RuntimeError as e:
-        raise ConfigError(f"scene.scan: {e}") from None
-    sec["scan_path"] = time.perf_counter() - t
-    try:
-        objects = [make_object(c, sc.object_seed + i, f"scene_{c}_s{sc.object_seed + i}")
-                   for i, c in enumerate(sc.objects)]
-        scene = make_scene(objects, sc.placement_seed)
-    except ValueError as e:
-        raise ConfigError(f"scene.objects: {e}") from None
-    cam = sc.scaled_camera()
-    t = time.perf_counter()
-    scan = simulate_scan(scene, path, cam, sc.noise, sc.noise_seed, sc.joint_speed, sc.dwell_s)
-    sec["simulate"] = time.perf_counter() - t
-    t = time.perf_counter()
-    start_ns = 1_000_000_000
-    truth = [{"object_id": o.object_id, "name": o.mesh.name, "category": o.category} for o in scene.objects]
-    raw = Path(out) / ".scan.raw.mcap"
-    try:
-        write_recording(raw, scan.frames, None, cam, joint_states=scan.q,
-                        times=(scan.times * 1e9).round().long() + start_ns,
-                        metadata={"scan_start_ns": str(start_ns), "noisy": str(scan.noisy).lower(),
-                                  "noise_seed": str(scan.seed), "scene_objects": json.dumps(truth),
-                                  "source": "bishtorch demo"})
-        rec = read_recording(raw)
-        scan_r, cam_r = recording_to_scan(rec)                            # what segment-scene reads
-        sec["record"] = time.perf_counter() - t
-        res = segment_scan(scan_r, cam_r, segmenter, sc.pipeline)
-        sec.update(res.seconds)
-        clusters = cluster_records(res, segmenter, _ground_truth(rec.metadata))
-        t = time.perf_counter()
-        title = (f"demo scene ({', '.join(o['name'] for o in truth)}): {len(clusters)} clusters, "
-                 + ", ".join(f"{c['name']} {c['category']}" for c in clusters))
-        files = write_scene_files(Path(out), {"png": "scene.png", "ply": "scene_segmented.ply", "mcap": "scan.mcap"},
-                                  res, segmenter, cam_r, scan_r.poses, raw, title,
-                                  {"segmented_by": "bishtorch demo"})
-        sec["write"] = time.perf_counter() - t
-        grasp_result = (_grasp_part(grasp, res, scan_r, cam_r, segmenter, rec.metadata, out, raw)
-                        if grasp is not None and grasp.enabled else None)
-    finally:
-        raw.unlink(missing_ok=True)
-    result = {
-        "objects": truth, "camera": dataclasses.asdict(cam), "poses": len(path), "map_points": len(res.surfels),
-        "clusters": clusters, "seconds": sec, "total_seconds": sum(sec.values()), "bank": str(bank_path),
-        "recording": str(files["mcap"]), "files": [str(files[k]) for k in ("png", "ply", "mcap")],
-    }
-    if grasp_result is not None:
-        result["grasp"] = grasp_result
-        result["files"] += grasp_result["files"]
-    return result
-
-
-def _grasp_part(gc, res, scan, cam, segmenter: BishSegmenter, metadata: dict, out: str, recording: Path) -> dict:
-    """The grasping task on the demo scene (``bishtorch grasp``'s steps: ``grasp.png`` and ``grasp.mcap``, the
-    scan ``recording`` with the derived data, the grasp and the path); a failure is reported, not raised."""
-    from bishtorch.cli.grasp import grasp_record, plan_scene_grasp, start_configuration, tool_path, write_grasp_files
-    from bishtorch.cli.scene import _ground_truth
-    from bishtorch.robot.kinematics import Robot
-    from bishtorch.scene.recording import RecordingError
-    from bishtorch.task import TaskError, evaluate_grasp
-
-    t0 = time.perf_counter()
-    try:
-        q_scan = start_configuration(scan, "the demo scan")
-        robot = Robot.load(dtype=torch.float32)
-        task, _ = plan_scene_grasp(res, scan, cam, segmenter, gc.category, gc.part, gc.occupancy, gc.task, q_scan,
-                                   robot)
-    except (RecordingError, TaskError) as e:
-        return {"status": "error", "cause": None, "message": " ".join(str(e).split()), "files": [],
-                "seconds": {"total": time.perf_counter() - t0}}
-    xyz = tool_path(robot, task.trajectory)
-    record = grasp_record(task, xyz)
-    if task.planned:
-        gt = {i: v["category"] for i, v in _ground_truth(metadata).items()}
-        record["ground_truth"] = evaluate_grasp(task.grasp.to(res.surfels.points.dtype), res.surfels, gc.category,
-                                                task.part, gc.task.hand, gt)
-    verdict = (f"planned on cluster {task.target_cluster}" if task.planned else f"failed: {task.cause}")
-    t = time.perf_counter()
-    files = write_grasp_files(Path(out), res, segmenter, task, gc.task.hand, xyz, recording,
-                              f"demo scene: grasp the {gc.category} by its {task.part_name}: {verdict}",
-                              {"segmented_by": "bishtorch demo", "task": f"{gc.category}/{task.part_name}"})
-    record["seconds"]["write"] = time.perf_counter() - t
-    record["seconds"]["total"] = time.perf_counter() - t0
-    record["files"] = [str(files["png"]), str(files["mcap"])]
-    return record
-
-
-def _segmentation_picture(gt: np.ndarray, pred: np.ndarray, name: str, category: str,
-                          accuracy: float | None, n_views: int = 8) -> np.ndarray:
-    """Rows: ground-truth label images, transferred labels, errors (red), for ``n_views`` spread views."""
-    V = gt.shape[0]
-    pick = np.linspace(0, V - 1, min(n_views, V)).round().astype(int)
-    err = np.where((gt[pick] >= 0) & (gt[pick] != pred[pick]), 3, np.where(gt[pick] >= 0, 7, -1))
-    rows = np.concatenate([viz.colorize_labels(gt[pick]), viz.colorize_labels(pred[pick]),
-                           viz.colorize_labels(err)], axis=0)
-    acc = f"{100 * accuracy:.1f} % of points correct" if accuracy is not None else "wrong category"
-    title = f"{name}: ground truth (top), BiSH-PA as {category} (middle), errors in red (bottom); {acc}"
-    return viz.put_title(viz.image_grid(rows, len(pick)), title)
+USAGE = "usage: bishtorch demo [key=value ...]   e.g. bishtorch demo data.per_category=2 out_dir=/tmp/demo"
 
 
 def build_settings(d: dict):
     """The composed ``configs/demo.yaml`` -> ``(DemoCfg, DemoSceneCfg, DemoGraspCfg)`` (its ``scene`` and
-    ``scene.grasp`` parts are settings of :mod:`bishtorch.cli.scene` and :mod:`bishtorch.cli.grasp`)."""
-    from bishtorch.cli.grasp import DemoGraspCfg
-
+    ``scene.grasp`` parts)."""
     d = dict(d)
     scene_d = dict(d.pop("scene", None) or {})
     grasp = build(DemoGraspCfg, scene_d.pop("grasp", None) or {}, "scene.grasp")
     return build(DemoCfg, d), build(DemoSceneCfg, scene_d, "scene"), grasp
 
 
-def main(argv: list[str]) -> int:
-    from hydra.errors import HydraException
+def checked_settings(d: dict):
+    """:func:`build_settings`, then the checks that fail before any work: the scaled camera, the grasp request."""
+    from bishtorch.task import TaskError, part_index
 
-    from bishtorch.cli.hydra_compose import compose
+    cfg, scene, grasp = build_settings(d)
+    if scene.enabled:
+        scene.scaled_camera()
+    if scene.enabled and grasp.enabled:
+        try:
+            part_index(grasp.category, grasp.part)
+        except TaskError as e:
+            raise ConfigError(f"scene.grasp: {e}") from None
+    return cfg, scene, grasp
 
-    if any(a in ("-h", "--help") for a in argv):
-        print("usage: bishtorch demo [key=value ...]   e.g. bishtorch demo data.per_category=2 out_dir=/tmp/demo")
-        return 0
-    from bishtorch.scene.pipeline import SceneError
-    from bishtorch.scene.recording import RecordingError
 
-    try:
-        from bishtorch.task import TaskError, part_index
+def run(cfg: DemoCfg, scene: DemoSceneCfg | None = None, grasp: DemoGraspCfg | None = None) -> dict:
+    """Run the demo with typed settings (``scene`` / ``grasp`` ``None`` or disabled: no scene part / no grasp);
+    returns the summary written to ``summary.json``."""
+    from bishtorch.device import resolve_device
+    from bishtorch.task.demo import DemoScene, GraspRequest, run_demo
 
-        cfg, scene, grasp = build_settings(compose("demo", argv))
-        if scene.enabled:
-            scene.scaled_camera()                      # bad camera settings fail before any work
-        if scene.enabled and grasp.enabled:
-            try:
-                part_index(grasp.category, grasp.part)  # a bad request fails before any work
-            except TaskError as e:
-                raise ConfigError(f"scene.grasp: {e}") from None
-        summary = run(cfg, scene, grasp)
-    except (ConfigError, FileNotFoundError, HydraException, SceneError, RecordingError) as e:
-        print(f"bishtorch demo: {e}", file=sys.stderr)
-        return 2
+    sc = gr = None
+    if scene is not None and scene.enabled:
+        sc = DemoScene(tuple(scene.objects), scene.object_seed, scene.placement_seed, scene.noise_seed, scene.scan,
+                       scene.pipeline_cfg())
+        if grasp is not None and grasp.enabled:
+            gr = GraspRequest(grasp.category, grasp.part, grasp.occupancy, grasp.task)
+    return run_demo(cfg.data, cfg.segmenter_cfg(), cfg.out_dir, resolve_device(cfg.device), cfg.holdout, sc, gr)
+
+
+def input_errors() -> tuple[type[BaseException], ...]:
+    from bishtorch.io.recording import RecordingError
+    from bishtorch.sensor.frames import SceneError
+
+    return (FileNotFoundError, SceneError, RecordingError)
+
+
+def show(summary: dict) -> int:
     acc = summary["point_accuracy"]
     print(f"held-out object {summary['holdout']} ({summary['category']}, {summary['points']} points, "
           f"{summary['views']} views of {summary['image_size'][0]}x{summary['image_size'][1]}) against a bank of "
@@ -303,13 +76,11 @@ def main(argv: list[str]) -> int:
           "  point accuracy: not defined (wrong category: the labels belong to another label set)")
     sc = summary.get("scene")
     if sc is not None:
-        from bishtorch.cli.scene import _cluster_line
-
         objs = ", ".join(f"{o['name']} ({o['category']})" for o in sc["objects"])
         print(f"scene: {objs} scanned from {sc['poses']} poses at {sc['camera']['width']}x{sc['camera']['height']}; "
               f"{sc['map_points']} fused points, {len(sc['clusters'])} clusters, {sc['total_seconds']:.1f} s")
         for c in sc["clusters"]:
-            print("  " + _cluster_line(c))
+            print("  " + cluster_line(c))
         print("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in sc["seconds"].items()))
         g = sc.get("grasp")
         if g is not None:
@@ -321,3 +92,8 @@ def main(argv: list[str]) -> int:
     for p in summary["files"]:
         print(f"  wrote {p}")
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return run_command("bishtorch demo", argv, USAGE, "demo", checked_settings, lambda c: run(*c), show,
+                       errors=input_errors(), one_line=False)

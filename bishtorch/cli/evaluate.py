@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 from bishtorch.cli.hydra_compose import CONFIG_DIR
+from bishtorch.cli.settings import EvalCfg
 from bishtorch.config.convert import ConfigError, build
-from bishtorch.config.schema import EvalCfg
 
 USAGE = """usage: bishtorch evaluate [key=value ...] [-m]
   bishtorch evaluate                                   PSB 15 categories, Pi1, fidelity, 4-fold CV

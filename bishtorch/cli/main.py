@@ -11,7 +11,7 @@ COMMANDS = {
     "demo": ("bishtorch.cli.demo", "Procedural dataset -> render a held-out object -> pictures and PLY"),
     "segment-scene": ("bishtorch.cli.scene", "Scan recording (MCAP) -> fused map -> clusters -> parts"),
     "grasp": ("bishtorch.cli.grasp", "Scan recording (MCAP) -> segmented scene -> part-based grasp and motion"),
-    "golden-check": ("bishtorch.golden.cli", "Compare our kernels with the released C++ golden vectors"),
+    "golden-check": ("bishtorch.testing.golden.cli", "Compare our kernels with the released C++ golden vectors"),
     "bench": ("bishtorch.cli.bench", "Run the benchmarks and write JSON results"),
     "train": ("baselines.pointnet.cli", "Train / evaluate the PointNet baselines on the shared folds"),
     "evaluate": ("bishtorch.cli.evaluate", "Cross-validated BiSH-PA experiments (Hydra; paper Tables II and III)"),

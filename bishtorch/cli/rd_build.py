@@ -1,18 +1,18 @@
 """``bishtorch rd-build [out=DIR] [overrides]``: build the simulated RD-like dataset (Hydra at the edge).
 
 Composes ``configs/rd_build.yaml`` (groups ``camera`` and ``scan``) with the overrides, converts it into
-:class:`RDBuildCfg` and runs :func:`bishtorch.scene.rd_dataset.build_rd_dataset` into ``out`` (default
+:class:`RDBuildCfg` and runs :func:`bishtorch.task.rd_build.build_rd_dataset` into ``out`` (default
 ``outputs/rd_sim``): per object and completeness level a labelled PLY, per scene and level the fused map, and
 ``manifest.json``. This is a *simulated RD-like* stand-in for the paper's real-scan dataset RD, not its scans.
 """
 
-import sys
 import time
 from dataclasses import dataclass, field, replace
 
+from bishtorch.cli.common import run_command
 from bishtorch.config.convert import ConfigError, build
-from bishtorch.scene.camera import CameraCfg
 from bishtorch.scene.scan_path import ScanPathCfg
+from bishtorch.sensor.camera import CameraCfg
 
 USAGE = """usage: bishtorch rd-build [key=value ...]
   bishtorch rd-build                               the 34 objects of the paper's RD composition -> outputs/rd_sim
@@ -20,14 +20,14 @@ USAGE = """usage: bishtorch rd-build [key=value ...]
 Keys: out, counts, seed, objects_per_scene, fractions, scale, keep, threads, progress, camera.*, scan.*"""
 
 
-@dataclass
+@dataclass(frozen=True)
 class RDBuildCfg:
-    """``bishtorch rd-build`` settings (:class:`bishtorch.scene.rd_dataset.RDSimCfg` plus the output folder).
+    """``bishtorch rd-build`` settings (:class:`bishtorch.task.rd_build.RDSimCfg` plus the output folder).
 
     Attributes:
         out: output folder.
         counts: objects per category (``None`` = the paper's RD: 10 jug, 7 hammer, 8 fourleg, 9 cup).
-        seed, objects_per_scene, fractions, scale, keep: as :class:`~bishtorch.scene.rd_dataset.RDSimCfg`.
+        seed, objects_per_scene, fractions, scale, keep: as :class:`~bishtorch.task.rd_build.RDSimCfg`.
         camera: the depth camera (``configs/camera/astra_s.yaml``).
         scan: the scan path (``configs/scan/default.yaml``).
         threads: torch / numba CPU threads (``None`` = default).
@@ -47,10 +47,10 @@ class RDBuildCfg:
     progress: bool = True
 
     def rd_cfg(self):
-        """The :class:`~bishtorch.scene.rd_dataset.RDSimCfg` of these settings."""
+        """The :class:`~bishtorch.task.rd_build.RDSimCfg` of these settings."""
         from bishtorch.data.procedural import RD_PROPORTIONS
-        from bishtorch.scene.pipeline import ScenePipelineCfg
-        from bishtorch.scene.rd_dataset import RDSimCfg
+        from bishtorch.task.flow import ScenePipelineCfg
+        from bishtorch.task.rd_build import RDSimCfg
 
         counts = RD_PROPORTIONS if self.counts is None else self.counts
         bad = {k: v for k, v in counts.items() if not isinstance(v, int) or isinstance(v, bool) or v < 1}
@@ -66,7 +66,7 @@ class RDBuildCfg:
 
 def run(cfg: RDBuildCfg) -> dict:
     """Build the dataset with typed settings; returns the manifest."""
-    from bishtorch.scene.rd_dataset import build_rd_dataset
+    from bishtorch.task.rd_build import build_rd_dataset
 
     rd = cfg.rd_cfg()
     if cfg.threads:
@@ -76,23 +76,22 @@ def run(cfg: RDBuildCfg) -> dict:
     return build_rd_dataset(cfg.out, rd, progress=cfg.progress)
 
 
-def main(argv: list[str]) -> int:
-    if argv and argv[0] in ("-h", "--help", "--usage"):
-        print(USAGE)
-        return 0
-    from bishtorch.cli.hydra_compose import compose_or_report
-    from bishtorch.scene.rd_dataset import RD_SIM_NAME, summary
+def show(out) -> int:
+    from bishtorch.data.rd_sim import RD_SIM_NAME, summary
 
-    cfg = compose_or_report("bishtorch rd-build", "rd_build", argv, lambda d: build(RDBuildCfg, d))
-    if cfg is None:
-        return 2
-    t0 = time.perf_counter()
-    try:
-        man = run(cfg)
-    except ConfigError as e:
-        print(f"bishtorch rd-build: {e}", file=sys.stderr)
-        return 2
+    cfg, man, seconds = out
     print(f"{RD_SIM_NAME} dataset: {len(man['objects'])} objects, {man['scan']['poses']} scan poses, "
-          f"{time.perf_counter() - t0:.0f} s -> {cfg.out}")
+          f"{seconds:.0f} s -> {cfg.out}")
     print(summary(cfg.out))
     return 0
+
+
+def _timed_run(cfg: RDBuildCfg):
+    t0 = time.perf_counter()
+    man = run(cfg)
+    return cfg, man, time.perf_counter() - t0
+
+
+def main(argv: list[str]) -> int:
+    return run_command("bishtorch rd-build", argv, USAGE, "rd_build", lambda d: build(RDBuildCfg, d), _timed_run, show,
+                       help_flags=("-h", "--help", "--usage"), one_line=False)

@@ -9,6 +9,7 @@ skipped on a rerun) and ``<out>/summary.json``; prints the successes per level (
 
 from dataclasses import replace
 
+from bishtorch.cli.common import run_command
 from bishtorch.config.convert import ConfigError, build
 
 USAGE = """usage: bishtorch trials [key=value ...]
@@ -57,18 +58,19 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str]) -> int:
-    if argv and argv[0] in ("-h", "--help", "--usage"):
-        print(USAGE)
-        return 0
-    from bishtorch.cli.hydra_compose import compose_or_report
-
-    cfg = compose_or_report("bishtorch trials", "trials", argv, make_cfg)
-    if cfg is None:
-        return 2
+def run(cfg):
     from bishtorch.eval.trials import run_trials
 
-    summary = run_trials(cfg)
+    return cfg, run_trials(cfg)
+
+
+def show(out) -> int:
+    cfg, summary = out
     print(format_summary(summary))
     print(f"-> {cfg.out}/summary.json")
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return run_command("bishtorch trials", argv, USAGE, "trials", make_cfg, run, show,
+                       help_flags=("-h", "--help", "--usage"), one_line=False)

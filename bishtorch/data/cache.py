@@ -5,14 +5,13 @@ run never leaves a half-written entry; a corrupt entry is dropped and recomputed
 """
 
 import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from bishtorch import paths
+from bishtorch.provenance import atomic_path
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
 
@@ -27,15 +26,8 @@ def mesh_digest(mesh: LabeledMesh) -> str:
 
 def atomic_save_npz(path: Path, **arrays) -> None:
     """Save arrays to ``path`` (.npz) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
 
 
 class SurfelCache:

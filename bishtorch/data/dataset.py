@@ -25,7 +25,7 @@ class DataCfg:
     Attributes:
         name: short name of this dataset choice, for run folders and reports (e.g. ``"psb15"``).
         source: ``"procedural"`` (generated, no download: the embedded default), ``"psb"``, or ``"rd_sim"`` (a
-            simulated RD-like dataset built by :func:`bishtorch.scene.rd_dataset.build_rd_dataset`; the
+            simulated RD-like dataset built by :func:`bishtorch.task.rd_build.build_rd_dataset`; the
             surfel settings and ``orientation`` do not apply, its clouds are the scanned ones).
         categories: category names to keep (``None`` = all of the source).
         per_category: procedural objects per category.
@@ -135,11 +135,11 @@ class ObjectDataset:
     @classmethod
     def from_cfg(cls, cfg: DataCfg, progress: bool = False) -> "ObjectDataset":
         if cfg.source == "rd_sim":
-            from bishtorch.scene.rd_dataset import RDSimDataset
+            from bishtorch.data.rd_sim import RDSimDataset
 
             if cfg.rd_root is None:
                 raise ValueError("data.source=rd_sim needs data.rd_root (a folder built by "
-                                 "bishtorch.scene.rd_dataset.build_rd_dataset)")
+                                 "bishtorch.task.rd_build.build_rd_dataset)")
             return RDSimDataset(cfg.rd_root, cfg.rd_fraction, cfg.categories)
         return cls(load_meshes(cfg, progress), cfg.surfels, cfg.cache_dir, cfg.orientation)
 

@@ -17,10 +17,10 @@ cutting (batched over a few clouds in the shared pass, divided by the batch size
 segmentation (one cloud at a time).
 
 Completeness protocol (paper Fig. 10-12; options ``test_fraction`` and ``view_filter`` of :class:`ProtocolCfg`,
-on a dataset with scan levels such as :class:`~bishtorch.scene.rd_dataset.RDSimDataset`): the store and the banks
+on a dataset with scan levels such as :class:`~bishtorch.data.rd_sim.RDSimDataset`): the store and the banks
 are built from the dataset's own clouds (``data.rd_fraction``, the full scans at 1.0), and each test object is
 replaced by its cloud at completeness ``test_fraction``; with ``view_filter`` its views are masked by
-:func:`~bishtorch.scene.viewpoint_filter.viewpoint_filter` against that level's scan poses and that scene's fused
+:func:`~bishtorch.perception.viewpoint_filter.viewpoint_filter` against that level's scan poses and that scene's fused
 map (condition 4 runs against the real scene). A test cloud that is not the store's is rendered and its ``K_t``
 slabs are cut at test time (both timed in the record); an object not observed at that level is listed in the fold
 file's ``not_observed`` instead of ``clouds``. Each cloud's record then also holds ``fraction``, ``view_filter``,
@@ -251,7 +251,7 @@ class _TestLevel:
         cloud = self.level.cloud(j).to(device)
         views, fallback, filter_s = None, False, 0.0
         if self.view_filter:
-            from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
+            from bishtorch.perception.viewpoint_filter import ViewFilterCfg, viewpoint_filter
 
             if self._poses is None:
                 self._poses = self.level.scan_poses()

@@ -1,16 +1,17 @@
 """The paper's part-based grasping trials in simulation (Sec. IV-B, Fig. 11-12, Table IV).
 
-24 trials (``trials_per_category`` per category of jug, cup, fourleg, hammer). Trial ``k`` of category ``c``
-places two procedural objects on the table (seeded): the target, object ``i = k mod n`` of category ``c`` of the
-RD-like composition (:func:`bishtorch.scene.rd_dataset.rd_objects`, names ``{category}_{i:04d}``), and a
-distractor of another category (the next category in the list, shifted by ``i mod 3``; when the two do not fit
-on the table together, the next object of the distractor's category is taken, recorded as ``distractor``). The
-scene is scanned once along the full scan path; the prefixes of 25 / 50 / 75 / 100 % of the path
-(:func:`~bishtorch.scene.scan_path.partial_path`, :meth:`~bishtorch.scene.pipeline.Scan.prefix`) are fused, an
-occupancy grid is built from the same frames, and :func:`bishtorch.task.grasp_task` runs with the viewpoint-aware
-filter on and off. The task part per category is ``parts`` (default: cup / jug / hammer ``handle``, fourleg
-``head``, as in the paper's Fig. 13 real-robot experiment: the procedural fourleg's legs reach down to the table,
-where a 2 cm occupancy grid leaves no room for the fingers).
+24 trials (``trials_per_category`` per category of jug, cup, fourleg, hammer). Trial ``k`` of category ``c`` places
+two procedural objects on the table (seeded): the target, object ``i = k mod n`` of category ``c`` of the RD-like
+composition (:func:`bishtorch.task.rd_build.rd_objects`, names ``{category}_{i:04d}``), and a distractor of another
+category (the next category in the list, shifted by ``i mod 3``; when the two do not fit on the table together, the
+next object of the distractor's category is taken, recorded as ``distractor``). The scene is scanned once along the
+full scan path; the prefixes of 25 / 50 / 75 / 100 % of the path (:func:`~bishtorch.scene.scan_path.partial_path`,
+:meth:`~bishtorch.sensor.frames.Scan.prefix`) are fused, an occupancy grid is built from the same frames, and the
+scene stages (:func:`bishtorch.task.flow.segment_map`, error policy ``"record"``) and
+:func:`bishtorch.task.grasp_task` run with the viewpoint-aware filter on and off. The task part per category is
+``parts`` (default: cup / jug / hammer ``handle``, fourleg ``head``, as in the paper's Fig. 13 real-robot
+experiment: the procedural fourleg's legs reach down to the table, where a 2 cm occupancy grid leaves no room for
+the fingers).
 
 The BiSH-PA bank of a trial is built from the simulated RD-like dataset (``rd_root``, level ``rd_fraction``)
 minus the two objects of the scene (the paper: "the RD dataset minus the point clouds that correspond to the
@@ -37,18 +38,30 @@ from tqdm.auto import tqdm
 
 from bishtorch.data.procedural import CATEGORIES, RD_PROPORTIONS
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
+from bishtorch.perception.clusters import ClusterCfg
+from bishtorch.perception.fusion import FusionCfg
+from bishtorch.perception.occupancy import OccupancyCfg, build_occupancy
+from bishtorch.perception.stages import fuse_scan
+from bishtorch.perception.viewpoint_filter import ViewFilterCfg
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.provenance import metadata, read_json, write_json
-from bishtorch.scene.camera import CameraCfg
-from bishtorch.scene.clusters import ClusterCfg
-from bishtorch.scene.fusion import FusionCfg
 from bishtorch.scene.noise import NoiseCfg
-from bishtorch.scene.occupancy import OccupancyCfg, build_occupancy
-from bishtorch.scene.pipeline import SceneError, fuse_scan, simulate_scan
+from bishtorch.scene.scan import simulate_scan
 from bishtorch.scene.scan_path import ScanPathCfg, make_scan_path, partial_path
 from bishtorch.scene.tabletop import SceneCfg, make_scene
-from bishtorch.scene.viewpoint_filter import ViewFilterCfg
-from bishtorch.task import CAUSES, NOT_OBSERVED, PHASES, TaskCfg, TaskResult, grasp_task, part_index, segment_scene
+from bishtorch.sensor.camera import CameraCfg
+from bishtorch.sensor.frames import SceneError
+from bishtorch.task import (
+    CAUSES,
+    NOT_OBSERVED,
+    PHASES,
+    SceneStagesCfg,
+    TaskCfg,
+    TaskResult,
+    grasp_task,
+    part_index,
+    segment_map,
+)
 
 __all__ = ["TrialsCfg", "TrialSpec", "trial_specs", "bank_clouds", "run_trial", "run_trials", "summarize",
            "PAPER_PARTS", "level_key"]
@@ -121,6 +134,10 @@ class TrialsCfg:
         if not self.fractions or any(not 0 < f <= 1 for f in self.fractions):
             raise ValueError(f"fractions must lie in (0, 1], got {self.fractions}")
 
+    def stages(self, view_filter: bool = True) -> SceneStagesCfg:
+        """The scene stages of a run, with the viewpoint-aware filter or without (``view_filter=False``)."""
+        return SceneStagesCfg(self.fusion, self.clusters, self.view_filter if view_filter else None)
+
     def key(self) -> str:
         """Digest of the settings that change a trial's result (not ``out``, ``max_trials``, threads, progress)."""
         from bishtorch.config.convert import to_dict
@@ -168,7 +185,7 @@ _MESHES: dict = {}
 def _meshes() -> dict:
     """The RD-like procedural objects by name (seed 0, :data:`RD_PROPORTIONS`)."""
     if not _MESHES:
-        from bishtorch.scene.rd_dataset import RDSimCfg, rd_objects
+        from bishtorch.task.rd_build import RDSimCfg, rd_objects
 
         _MESHES.update({m.name: m for m in rd_objects(RDSimCfg())})
     return _MESHES
@@ -178,7 +195,7 @@ def bank_clouds(cfg: TrialsCfg, exclude: set[str]) -> tuple[list, str]:
     """The bank's labelled clouds minus ``exclude`` (object names) and the bank source, in words."""
     root = Path(cfg.rd_root)
     if (root / "manifest.json").is_file():
-        from bishtorch.scene.rd_dataset import RDSimDataset
+        from bishtorch.data.rd_sim import RDSimDataset
 
         ds = RDSimDataset(root, cfg.rd_fraction, list(cfg.categories))
         keep = [i for i, n in enumerate(ds.names) if n not in exclude]
@@ -253,11 +270,10 @@ def run_trial(spec: TrialSpec, cfg: TrialsCfg, path=None, robot=None) -> dict:
                                  cause=NOT_OBSERVED, message=f"fusion failed: {why}")
                 clusters_info = []
             else:
-                stages = segment_scene(fused, sub.poses, segmenter, cfg.view_filter if filt else None,
-                                       cfg.clusters, scene, cfg.task.min_cluster_points)
-                segm = stages.segmentation
-                res = grasp_task((fused, segm, stages.clusters), occ, robot, spec.category, spec.part, cfg.task,
-                                 q_scan=sub.q, object_categories=obj_cat, seconds=stages.seconds)
+                stages = segment_map(fused, sub.poses, segmenter, cfg.stages(filt), scene, "record",
+                                     cfg.task.min_cluster_points)
+                res = grasp_task(stages, occ, robot, spec.category, spec.part, cfg.task, q_scan=sub.q,
+                                 object_categories=obj_cat)
                 clusters_info = [{"index": r.index, "points": len(r.cloud), "object_id": r.object_id,
                                   "purity": r.purity, "category": r.category, "scores": r.scores.tolist(),
                                   "views": int(r.views.sum())} for r in stages.clusters]

@@ -18,7 +18,7 @@ from torch import Tensor
 from bishtorch.grasp.candidates import CandidateCfg, GraspError, Grasps, generate_grasps
 from bishtorch.grasp.hand import HandCfg
 from bishtorch.grasp.quality import AnalyticScorer, GraspScorer, QualityCfg
-from bishtorch.scene.fusion import SurfelMap
+from bishtorch.sensor.frames import SurfelMap
 
 __all__ = ["GraspPlan", "plan_grasps", "part_mask", "plan_grasps_on_map"]
 
@@ -54,7 +54,7 @@ def part_mask(surfels: SurfelMap, part: int, object_id: int | None = None) -> Te
 
 def plan_grasps_on_map(surfels: SurfelMap, part: int, object_id: int | None = None, hand: HandCfg = HandCfg(),
                        cfg: CandidateCfg = CandidateCfg(), scorer: GraspScorer | None = None) -> GraspPlan:
-    """:func:`plan_grasps` on a fused :class:`~bishtorch.scene.fusion.SurfelMap` (collisions: every surfel)."""
+    """:func:`plan_grasps` on a fused :class:`~bishtorch.sensor.frames.SurfelMap` (collisions: every surfel)."""
     name = f"{part}" if object_id is None else f"{part} of object {object_id}"
     mask = part_mask(surfels, part, object_id)
     if not bool(mask.any()):

@@ -1,9 +1,10 @@
 """Point cloud files (PLY / PCD through Open3D), written atomically."""
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from bishtorch.provenance import atomic_path
 
 
 def write_point_cloud(path: str | Path, points: np.ndarray, colors: np.ndarray | None = None,
@@ -18,10 +19,9 @@ def write_point_cloud(path: str | Path, points: np.ndarray, colors: np.ndarray |
         pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, dtype=np.float64) / 255.0)
     if normals is not None:
         pc.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=np.float64))
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
-        raise OSError(f"{path}: Open3D could not write the point cloud")
-    os.replace(tmp, path)
+    with atomic_path(path, ".tmp" + path.suffix) as tmp:
+        if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False):
+            raise OSError(f"{path}: Open3D could not write the point cloud")
     return path
 
 

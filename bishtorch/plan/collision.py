@@ -40,9 +40,9 @@ from scipy.ndimage import distance_transform_edt
 from scipy.spatial.transform import Rotation
 from torch import Tensor
 
+from bishtorch.perception.occupancy import FREE, OccupancyGrid
 from bishtorch.robot.kinematics import Robot, link_poses
 from bishtorch.robot.urdf import DEFAULT_URDF
-from bishtorch.scene.occupancy import FREE, OccupancyGrid
 
 __all__ = ["CollisionCfg", "CollisionModel", "DistanceField", "LinkSpheres", "Primitive", "SphereFitCfg",
            "clear_near_points", "collision_primitives", "fit_link_spheres", "obstacle_mask"]

@@ -5,49 +5,14 @@ Label images: ``object_id`` is ``-1`` for no return, ``0`` for the table, ``k >=
 face label. Returns outside ``[min_range, max_range]`` (z-depth) are dropped (all channels set to "none").
 """
 
-from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from bishtorch.scene.camera import CameraCfg, pixel_rays
 from bishtorch.scene.tabletop import Scene
-
-NO_RETURN = -1
-
-
-@dataclass
-class Frame:
-    """One depth frame (or a batch with leading dims ``*``).
-
-    Attributes:
-        depth: ``[*, H, W]`` float32 z-depth [m], ``0`` = no return.
-        object_id: ``[*, H, W]`` int64 (``-1`` none, ``0`` table, ``k`` objects).
-        part_label: ``[*, H, W]`` int64 (``-1`` none / table).
-        normal: ``[*, H, W, 3]`` float32 unit surface normals in the camera frame, facing the camera
-            (``0`` where no return).
-        pose: ``[*, 4, 4]`` float64 camera-to-robot pose (``base_link <- camera_optical``).
-    """
-
-    depth: Tensor
-    object_id: Tensor
-    part_label: Tensor
-    normal: Tensor
-    pose: Tensor
-
-    def __getitem__(self, i) -> "Frame":
-        return Frame(self.depth[i], self.object_id[i], self.part_label[i], self.normal[i], self.pose[i])
-
-    def __len__(self) -> int:
-        return int(self.depth.shape[0]) if self.depth.dim() == 3 else 1
-
-    def valid(self) -> Tensor:
-        """``[*, H, W]`` bool, pixels with a return."""
-        return self.depth > 0
-
-    def with_(self, **kw) -> "Frame":
-        return replace(self, **kw)
+from bishtorch.sensor.camera import CameraCfg, pixel_rays
+from bishtorch.sensor.frames import NO_RETURN, Frame
 
 
 def _cast(scene: Scene, cfg: CameraCfg, poses: Tensor) -> dict[str, Tensor]:

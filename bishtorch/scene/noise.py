@@ -25,8 +25,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from bishtorch.scene.camera import CameraCfg, pixel_rays
-from bishtorch.scene.depth import NO_RETURN, Frame
+from bishtorch.sensor.camera import CameraCfg, pixel_rays
+from bishtorch.sensor.frames import NO_RETURN, Frame
 
 
 @dataclass(frozen=True)

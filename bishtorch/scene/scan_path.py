@@ -18,7 +18,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.robot.kinematics import Robot, pose_error
-from bishtorch.scene.camera import look_at
+from bishtorch.sensor.camera import look_at
 
 
 @dataclass(frozen=True)

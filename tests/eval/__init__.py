@@ -57,12 +57,12 @@ def make_run(root: Path, name: str = "pi1", table: str = "II", method: str = "Bi
 def tiny_rd(root: Path) -> Path:
     """A tiny simulated RD-like dataset (2 cups, 2 hammers in 2 scenes, an 80 x 60 camera, 6 scan poses, levels
     50 % and 100 %) built into ``root``; about 15 s."""
-    from bishtorch.scene.camera import CameraCfg
-    from bishtorch.scene.clusters import ClusterCfg
-    from bishtorch.scene.fusion import FusionCfg
-    from bishtorch.scene.pipeline import ScenePipelineCfg
-    from bishtorch.scene.rd_dataset import RDSimCfg, build_rd_dataset
+    from bishtorch.perception.clusters import ClusterCfg
+    from bishtorch.perception.fusion import FusionCfg
     from bishtorch.scene.scan_path import ScanPathCfg
+    from bishtorch.sensor.camera import CameraCfg
+    from bishtorch.task.flow import ScenePipelineCfg
+    from bishtorch.task.rd_build import RDSimCfg, build_rd_dataset
 
     cam = CameraCfg.from_fov(80, 60, CameraCfg().fov_x_deg, min_range=0.4, max_range=2.0)
     cfg = RDSimCfg(counts=(("cup", 2), ("hammer", 2)), seed=1, objects_per_scene=2, fractions=(0.5, 1.0),

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from bishtorch.data.dataset import DataCfg, ObjectDataset
+from bishtorch.data.rd_sim import RDSimDataset
 from bishtorch.data.surfels import SurfelCfg
 from bishtorch.eval import protocol
 from bishtorch.eval.protocol import (
@@ -21,13 +22,12 @@ from bishtorch.eval.protocol import (
     fold_path,
     run_cross_validation,
 )
+from bishtorch.perception.viewpoint_filter import ViewFilterCfg, viewpoint_filter
 from bishtorch.pipeline.bank import BankCfg, ImageBank
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.pipeline.views import ViewsCfg
 from bishtorch.provenance import read_json, write_json
-from bishtorch.scene.rd_dataset import RDSimDataset
-from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
 from tests.eval import tiny_rd
 
 CFG = SegmenterCfg(views=ViewsCfg(kind="fibonacci", num_views=8), render=RenderCfg(image_size=64))

@@ -20,8 +20,8 @@ from bishtorch.grasp.candidates import (
 from bishtorch.grasp.hand import hand_to_gripper
 from bishtorch.paths import REPO_ROOT
 from bishtorch.robot.urdf import GripperCfg
-from bishtorch.scene.fusion import SurfelMap
-from tests.grasp.scenes import box, cylinder, merge, table
+from bishtorch.sensor.frames import SurfelMap
+from bishtorch.testing.scenes.grasp import box, cylinder, merge, table
 
 SMART_SIX = HandCfg.from_gripper(GripperCfg())
 

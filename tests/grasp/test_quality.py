@@ -18,7 +18,7 @@ from bishtorch.grasp import (
     plan_grasps,
 )
 from bishtorch.grasp.quality import closing_region
-from tests.grasp.scenes import cylinder, merge, table
+from bishtorch.testing.scenes.grasp import cylinder, merge, table
 
 F64 = torch.float64
 

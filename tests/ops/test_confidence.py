@@ -7,7 +7,7 @@ import torch
 from bishtorch._reference.confidence import confidence_naive
 from bishtorch._reference.hausdorff import row_distance_naive
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive, slab_dp_naive
-from bishtorch.golden.transfer import slabs_from_npz
+from bishtorch.testing.golden.transfer import slabs_from_npz
 from bishtorch.ops.confidence import confidence_weights, penalty_map, slab_cost_matrix
 from bishtorch.ops.transfer import pairs_to_tensor
 from bishtorch.structures import Slabs

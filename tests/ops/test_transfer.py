@@ -6,7 +6,7 @@ import torch
 
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive
 from bishtorch._reference.transfer import _nearest_naive, _spiral_naive, transfer_labels_naive
-from bishtorch.golden.transfer import slabs_from_npz
+from bishtorch.testing.golden.transfer import slabs_from_npz
 from bishtorch.ops.transfer import (
     PixelMap,
     fill_background,

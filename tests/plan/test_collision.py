@@ -15,6 +15,7 @@ from bishtorch._reference.plan import (
     plane_clearance_naive,
     primitive_lowest_naive,
 )
+from bishtorch.perception.occupancy import FREE, OCCUPIED, UNKNOWN
 from bishtorch.plan.collision import (
     CollisionCfg,
     CollisionModel,
@@ -27,8 +28,7 @@ from bishtorch.plan.collision import (
 from bishtorch.plan.ik import IKCfg, sample_configurations, solve_ik
 from bishtorch.plan.validate import densify
 from bishtorch.robot.kinematics import Robot
-from bishtorch.scene.occupancy import FREE, OCCUPIED, UNKNOWN
-from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose, model_for
+from bishtorch.testing.scenes.plan import Q_SCAN_END, box_grid, down_pose, model_for
 
 
 @pytest.fixture(scope="module")

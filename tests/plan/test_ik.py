@@ -5,7 +5,7 @@ import torch
 
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.robot.kinematics import Robot, pose_error
-from tests.plan.scenes import down_pose
+from bishtorch.testing.scenes.plan import down_pose
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ from bishtorch.plan.trajopt import (
 )
 from bishtorch.plan.validate import densify, path_valid, validate_paths
 from bishtorch.robot.kinematics import Robot, pose_error
-from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose, model_for
+from bishtorch.testing.scenes.plan import Q_SCAN_END, box_grid, down_pose, model_for
 
 WALL = ((0.6, 0.0, 0.0), (1.3, 0.1, 0.45))  # between the scan end (y ~ +0.37) and the goal (y = -0.2)
 GOAL = (0.95, -0.2, 0.12)

@@ -3,8 +3,8 @@
 import numpy as np
 import torch
 
-from bishtorch.scene.camera import CameraCfg, look_at
 from bishtorch.scene.tabletop import Scene, SceneCfg, SceneObject, box_mesh
+from bishtorch.sensor.camera import CameraCfg, look_at
 from bishtorch.structures import LabeledMesh
 
 # 120 x 90 px, ~62 deg horizontal field of view: ~8 mm pixel footprint at 0.8 m.

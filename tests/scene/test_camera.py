@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from bishtorch.scene.camera import (
+from bishtorch.sensor.camera import (
     CameraCfg,
     backproject,
     load_camera_cfg,

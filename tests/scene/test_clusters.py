@@ -6,9 +6,10 @@ import pytest
 import torch
 
 from bishtorch._reference.scene import euclidean_clusters_naive
-from bishtorch.scene.clusters import ClusterCfg, euclidean_clusters, fit_table_plane, segment_tabletop
+from bishtorch.perception.clusters import ClusterCfg, euclidean_clusters, fit_table_plane, segment_tabletop
+from bishtorch.perception.fusion import FusionCfg, fuse_frames
 from bishtorch.scene.depth import render_depth
-from bishtorch.scene.fusion import FusionCfg, SurfelMap, fuse_frames
+from bishtorch.sensor.frames import SurfelMap
 from bishtorch.structures import SurfelCloud
 from tests.scene.boxes import CAM, box_scene, ring_poses
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from bishtorch.scene.camera import CameraCfg, backproject, look_at, transform_points
 from bishtorch.scene.depth import render_depth
 from bishtorch.scene.tabletop import Scene, SceneCfg, SceneObject, box_mesh
+from bishtorch.sensor.camera import CameraCfg, backproject, look_at, transform_points
 from bishtorch.structures import LabeledMesh
 
 CAM = CameraCfg(width=40, height=30, fx=40.0, fy=40.0, cx=20.0, cy=15.0, min_range=0.3, max_range=2.0)

@@ -5,10 +5,11 @@ import pytest
 import torch
 
 from bishtorch._reference.scene import vote_labels_naive
-from bishtorch.scene.camera import look_at
+from bishtorch.perception.fusion import FusionCfg, fuse_frames, vote_labels
 from bishtorch.scene.depth import render_depth
-from bishtorch.scene.fusion import FusionCfg, SurfelMap, fuse_frames, vote_labels
 from bishtorch.scene.noise import apply_noise
+from bishtorch.sensor.camera import look_at
+from bishtorch.sensor.frames import SurfelMap
 from tests.scene.boxes import CAM, box_scene, closest_truth, ring_poses
 
 BOUNDS = ((-0.4, -0.4, -0.05), (0.4, 0.4, 0.3))

@@ -9,9 +9,9 @@ import pytest
 
 from bishtorch.cli.main import main
 from bishtorch.data.procedural import make_object
+from bishtorch.io.recording import read_recording, write_recording
 from bishtorch.scene.noise import NoiseCfg
-from bishtorch.scene.pipeline import simulate_scan
-from bishtorch.scene.recording import read_recording, write_recording
+from bishtorch.scene.scan import simulate_scan
 from bishtorch.scene.scan_path import make_scan_path
 from bishtorch.scene.tabletop import make_scene
 from bishtorch.task import CAUSES

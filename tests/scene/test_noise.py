@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from bishtorch._reference.noise import depth_edge_mask_naive
-from bishtorch.scene.camera import CameraCfg, look_at
 from bishtorch.scene.depth import render_depth
 from bishtorch.scene.noise import NoiseCfg, apply_noise, axial_sigma, depth_edge_mask, incidence_angle, quantize_depth
 from bishtorch.scene.tabletop import Scene, SceneCfg, SceneObject, box_mesh
+from bishtorch.sensor.camera import CameraCfg, look_at
 from bishtorch.structures import LabeledMesh
 
 # Astra-S focal length and baseline on a 320 x 240 crop (fast); range widened so 2 m + noise is kept.

@@ -6,10 +6,10 @@ import pytest
 import torch
 
 from bishtorch._reference.scene import occupancy_naive
-from bishtorch.scene.camera import CameraCfg, look_at
+from bishtorch.perception.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyCfg, OccupancyGrid, build_occupancy, logit
 from bishtorch.scene.depth import render_depth
-from bishtorch.scene.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyCfg, OccupancyGrid, build_occupancy, logit
 from bishtorch.scene.tabletop import Scene, SceneCfg, box_mesh
+from bishtorch.sensor.camera import CameraCfg, look_at
 from tests.scene.boxes import CAM, box_scene, ring_poses
 
 MID = CameraCfg(width=48, height=36, fx=40.0, fy=40.0, cx=24.0, cy=18.0, min_range=0.3, max_range=2.0)

@@ -6,29 +6,22 @@ import torch
 
 from bishtorch.data.procedural import make_object
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
+from bishtorch.perception.clusters import ClusterCfg
+from bishtorch.perception.fusion import FusionCfg
+from bishtorch.perception.stages import cluster_cloud, extract_objects, fuse_scan
+from bishtorch.perception.viewpoint_filter import ViewFilterCfg, viewpoint_filter
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.pipeline.views import ViewsCfg
-from bishtorch.scene.camera import CameraCfg
-from bishtorch.scene.clusters import ClusterCfg
 from bishtorch.scene.depth import render_depth
-from bishtorch.scene.fusion import FusionCfg, SurfelMap
 from bishtorch.scene.noise import NoiseCfg, apply_noise
-from bishtorch.scene.pipeline import (
-    SceneError,
-    ScenePipelineCfg,
-    capture_times,
-    cluster_cloud,
-    extract_objects,
-    fuse_scan,
-    run_scene,
-    segment_clusters,
-    simulate_scan,
-)
+from bishtorch.scene.scan import capture_times, simulate_scan
 from bishtorch.scene.scan_path import ScanPath, ScanPathCfg, make_scan_path, partial_path
 from bishtorch.scene.tabletop import make_scene
-from bishtorch.scene.viewpoint_filter import ViewFilterCfg, viewpoint_filter
+from bishtorch.sensor.camera import CameraCfg
+from bishtorch.sensor.frames import SceneError, SurfelMap
+from bishtorch.task.flow import ScenePipelineCfg, run_scene, segment_clusters
 
 # Astra-S field of view at 80 x 60 px (~1 cm per pixel at 0.7 m); a 6-pose path over the default arcs.
 CAM = CameraCfg.from_fov(80, 60, CameraCfg().fov_x_deg, min_range=0.4, max_range=2.0)
@@ -222,8 +215,8 @@ def test_binned_occlusion_equals_all_pairs(seg, fused, scan, cell):
     """The filter's binned occluder test (fast path) against the all-pairs one, on the fused tabletop map, for
     every (view, pose) pair; and on random clutter with large radii against the loop twin."""
     from bishtorch._reference.scene import viewpoint_filter_naive
+    from bishtorch.perception.viewpoint_filter import segments_occluded
     from bishtorch.pipeline.views import view_rotations
-    from bishtorch.scene.viewpoint_filter import segments_occluded
 
     for cl in seg.clusters:
         fast = viewpoint_filter(cl.cloud, scan.poses, fused, ViewFilterCfg(all_pairs=True, cell_size=cell))

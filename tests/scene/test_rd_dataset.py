@@ -10,36 +10,31 @@ import torch
 
 from bishtorch.config.convert import build
 from bishtorch.data.dataset import DataCfg, ObjectDataset
+from bishtorch.data.rd_sim import (
+    RD_SIM_NAME,
+    RDSimDataset,
+    SceneMap,
+    level_dir,
+    load_rd_clouds,
+    read_labelled_ply,
+    read_scene_map,
+    write_labelled_ply,
+)
 from bishtorch.eval.protocol import ProtocolCfg, run_cross_validation
 from bishtorch.io.clouds import read_point_cloud
+from bishtorch.perception.clusters import ClusterCfg
+from bishtorch.perception.fusion import FusionCfg
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import SegmenterCfg
 from bishtorch.pipeline.views import ViewsCfg
 from bishtorch.provenance import read_json, write_json
-from bishtorch.scene.camera import CameraCfg
-from bishtorch.scene.clusters import ClusterCfg
-from bishtorch.scene.fusion import FusionCfg
-from bishtorch.scene.pipeline import ScenePipelineCfg
-from bishtorch.scene.rd_dataset import (
-    RD_SIM_NAME,
-    RDSimCfg,
-    RDSimDataset,
-    SceneMap,
-    _place,
-    _scene_groups,
-    build_rd_dataset,
-    default_rd_cfg,
-    level_dir,
-    load_rd_clouds,
-    rd_objects,
-    read_labelled_ply,
-    read_scene_map,
-    write_labelled_ply,
-)
 from bishtorch.scene.scan_path import ScanPathCfg, make_scan_path
 from bishtorch.scene.tabletop import SceneCfg, make_scene
+from bishtorch.sensor.camera import CameraCfg
 from bishtorch.structures import SurfelCloud
+from bishtorch.task.flow import ScenePipelineCfg
+from bishtorch.task.rd_build import RDSimCfg, _place, _scene_groups, build_rd_dataset, default_rd_cfg, rd_objects
 from tests.scene.boxes import closest_truth
 
 CAM = CameraCfg.from_fov(80, 60, CameraCfg().fov_x_deg, min_range=0.4, max_range=2.0)

@@ -9,19 +9,14 @@ import numpy as np
 import pytest
 import torch
 
+from bishtorch.io import recording as rec
+from bishtorch.io.recording import RecordingError, RecordingWriter, read_recording, recording_to_scan, write_recording
+from bishtorch.perception.fusion import FusionCfg, fuse_frames
+from bishtorch.perception.stages import fuse_scan
 from bishtorch.robot.urdf import ARM_JOINTS
-from bishtorch.scene import recording as rec
-from bishtorch.scene.camera import CameraCfg
-from bishtorch.scene.depth import Frame, render_depth
-from bishtorch.scene.fusion import FusionCfg, SurfelMap, fuse_frames
-from bishtorch.scene.pipeline import Scan, fuse_scan
-from bishtorch.scene.recording import (
-    RecordingError,
-    RecordingWriter,
-    read_recording,
-    recording_to_scan,
-    write_recording,
-)
+from bishtorch.scene.depth import render_depth
+from bishtorch.sensor.camera import CameraCfg
+from bishtorch.sensor.frames import Frame, Scan, SurfelMap
 from bishtorch.structures import SurfelCloud
 from tests.scene.boxes import box_scene, ring_poses
 

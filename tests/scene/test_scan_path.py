@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from bishtorch.robot.kinematics import Robot
-from bishtorch.scene.camera import CameraCfg, project, transform_points
 from bishtorch.scene.scan_path import ScanPathCfg, load_scan_cfg, make_scan_path, partial_path
+from bishtorch.sensor.camera import CameraCfg, project, transform_points
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -11,12 +11,12 @@ import torch
 
 from bishtorch.cli.main import main
 from bishtorch.data.procedural import make_object
-from bishtorch.scene.camera import CameraCfg
+from bishtorch.io.recording import read_recording, write_recording
 from bishtorch.scene.noise import NoiseCfg
-from bishtorch.scene.pipeline import simulate_scan
-from bishtorch.scene.recording import read_recording, write_recording
+from bishtorch.scene.scan import simulate_scan
 from bishtorch.scene.scan_path import ScanPathCfg, make_scan_path
 from bishtorch.scene.tabletop import make_scene
+from bishtorch.sensor.camera import CameraCfg
 
 CAM = CameraCfg.from_fov(80, 60, CameraCfg().fov_x_deg, min_range=0.4, max_range=2.0)
 PATH_CFG = ScanPathCfg(poses_per_arc=3, ik_starts=2, ik_iters=60)
@@ -111,7 +111,7 @@ def test_segmented_recording_and_ply(result, work, recording):
     torch.testing.assert_close(torch.from_numpy(pts).float(), d["fused"].points)
     # Cluster points in the colour of their predicted part, the others grey.
     from bishtorch import viz
-    from bishtorch.cli.scene import GREY
+    from bishtorch.task.pictures import GREY
 
     want = np.tile(GREY, (len(pts), 1))
     for part, c in zip(d["parts"], result["clusters"], strict=True):
@@ -175,7 +175,8 @@ def test_configs_share_the_pipeline():
     """The demo's scene stages and segment-scene's are the same settings (the reproduction relies on it)."""
     from bishtorch.cli.demo import build_settings
     from bishtorch.cli.hydra_compose import compose
-    from bishtorch.cli.scene import SceneStagesCfg, SegmentSceneCfg
+    from bishtorch.cli.settings import SegmentSceneCfg
+    from bishtorch.task import SceneStagesCfg
     from bishtorch.config.convert import build
 
     demo, scene = compose("demo"), compose("scene")
@@ -229,7 +230,7 @@ def test_demo_scene_reproduced_from_recording(tmp_path, capsys):
 def test_bank_without_equals_bank_built_without(tmp_path):
     """The demo's held-out bank (the full bank minus one object, prototypes from the full distances) is the bank
     built from the other clouds."""
-    from bishtorch.cli.scene import bank_without, build_bank
+    from bishtorch.task.bank import bank_without, build_bank
     from bishtorch.data.dataset import DataCfg, ObjectDataset
     from bishtorch.data.surfels import SurfelCfg
     from bishtorch.pipeline.bank import BankCfg, ImageBank

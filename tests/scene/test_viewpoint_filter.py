@@ -6,13 +6,13 @@ import pytest
 import torch
 
 from bishtorch._reference.scene import viewpoint_filter_naive
+from bishtorch.perception.clusters import segment_tabletop
+from bishtorch.perception.fusion import FusionCfg, fuse_frames
+from bishtorch.perception.viewpoint_filter import ViewFilterCfg, segments_occluded, view_geometry, viewpoint_filter
 from bishtorch.pipeline.render import RenderCfg, render_views
 from bishtorch.pipeline.views import ViewsCfg, view_rotations
-from bishtorch.scene.camera import look_at
-from bishtorch.scene.clusters import segment_tabletop
 from bishtorch.scene.depth import render_depth
-from bishtorch.scene.fusion import FusionCfg, fuse_frames
-from bishtorch.scene.viewpoint_filter import ViewFilterCfg, segments_occluded, view_geometry, viewpoint_filter
+from bishtorch.sensor.camera import look_at
 from bishtorch.structures import CloudBatch, SurfelCloud
 from tests.scene.boxes import CAM, box_scene, ring_poses
 

@@ -9,11 +9,11 @@ import torch
 
 from bishtorch.grasp import HandCfg
 from bishtorch.grasp.quality import closing_region
+from bishtorch.perception.clusters import Segmentation
+from bishtorch.perception.occupancy import OccupancyGrid
 from bishtorch.plan.collision import obstacle_mask
 from bishtorch.robot import Robot
-from bishtorch.scene.clusters import Segmentation
-from bishtorch.scene.fusion import SurfelMap
-from bishtorch.scene.occupancy import OccupancyGrid
+from bishtorch.sensor.frames import SurfelMap
 from bishtorch.task import (
     CLASSIFICATION,
     GRASP_PLANNING,
@@ -26,7 +26,7 @@ from bishtorch.task import (
     collision_world,
     grasp_task,
 )
-from tests.task.scenes import TASK_CFG, build
+from bishtorch.testing.scenes.task import TASK_CFG, build
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def _run(w, robot, category="cup", part="handle", cfg=TASK_CFG, clusters=None, s
     return grasp_task((w["fused"] if surfels is None else surfels, st.segmentation if seg is None else seg,
                        st.clusters if clusters is None else clusters), w["occ"] if occ == "grid" else occ, robot,
                       category, part, cfg, q_scan=w["scan"].q, object_categories=w["objects"] if gt else None,
-                      seconds=st.seconds)
+                      seconds=st.phase_seconds())
 
 
 def test_mug_handle_succeeds(world, robot):

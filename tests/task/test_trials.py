@@ -6,12 +6,12 @@ import pytest
 from bishtorch.data.surfels import SurfelCfg
 from bishtorch.eval.trials import TrialsCfg, run_trials, summarize, trial_specs
 from bishtorch.grasp import CandidateCfg
+from bishtorch.perception.occupancy import OccupancyCfg
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import SegmenterCfg
-from bishtorch.scene.camera import CameraCfg
-from bishtorch.scene.occupancy import OccupancyCfg
 from bishtorch.scene.scan_path import ScanPathCfg
+from bishtorch.sensor.camera import CameraCfg
 from bishtorch.task import CAUSES, PHASES, TaskCfg
 
 

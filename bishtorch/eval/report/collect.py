@@ -1,0 +1,333 @@
+"""Collecting the runs for the report: run discovery, rows (runs pooled over repetitions), the paper's numbers,
+number formatting, the completeness groups and the example clouds."""
+
+import glob
+import json
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from bishtorch.paths import REPO_ROOT
+
+DEFAULT_PAPER = REPO_ROOT / "experiments" / "paper_results.json"
+
+
+
+DEFAULT_OUT = REPO_ROOT / "experiments" / "report"
+
+
+
+DEFAULT_TITLE = "BiSH-PA reproduction: our runs beside the paper"
+
+
+
+EXAMPLES_NOTE = "pictures of PSB models are generated locally by `bishtorch report`, not committed"
+
+
+
+_VARIANT = ("mode", "fusion", "categorize", "orientation")
+
+
+
+_NA = "–"
+
+
+
+SIMULATED = {"rd_sim": ("RD", "simulated RD-like (not the paper's real scans)")}
+
+
+
+COMPLETENESS_TITLE = "Segmentation accuracy vs scan completeness"
+
+
+
+def _scan_variant(run: dict) -> dict:
+    """The completeness protocol's settings of a run (``{}`` for ordinary runs)."""
+    proto = run.get("protocol") or {}
+    if "test_fraction" not in proto and "view_filter" not in proto:
+        return {}
+    return {"test_fraction": proto.get("test_fraction"), "view_filter": bool(proto.get("view_filter"))}
+
+
+
+def _scan_label(scan: dict) -> str:
+    if not scan:
+        return ""
+    f = scan.get("test_fraction")
+    level = "scan " + (_NA if f is None else f"{100 * f:g} %")
+    return f"{level} · filter {'on' if scan.get('view_filter') else 'off'}"
+
+
+
+def find_runs(args: Sequence[str | Path]) -> list[Path]:
+    """Run folders named by ``args``: run folders, globs, or folders searched recursively for ``run.json``.
+
+    Raises:
+        FileNotFoundError: an argument yields no run folder.
+    """
+    out: dict[Path, None] = {}
+    for arg in args:
+        arg = str(arg)
+        paths = sorted(glob.glob(arg, recursive=True)) if glob.has_magic(arg) else [arg]
+        found = []
+        for p in map(Path, paths):
+            if (p / "run.json").is_file():
+                found.append(p)
+            elif p.is_dir():
+                found += sorted(q.parent for q in p.rglob("run.json"))
+        if not found:
+            raise FileNotFoundError(f"{arg}: no run folder (no run.json) found")
+        out.update(dict.fromkeys(found))
+    return list(out)
+
+
+
+def _params_name(run: dict):
+    params = run.get("params") or {}
+    return params.get("name") or params
+
+
+
+def _params_label(params) -> str:
+    return params if isinstance(params, str) else json.dumps(params, sort_keys=True) if params else _NA
+
+
+
+@dataclass
+class Row:
+    """Runs of one (table, dataset, method, params, variant), pooled."""
+
+    table: str
+    dataset: dict
+    method: str
+    params: object
+    variant: dict
+    runs: list[dict] = field(default_factory=list)
+    scan: dict = field(default_factory=dict)
+
+    @property
+    def params_label(self) -> str:
+        return _params_label(self.params)
+
+    @property
+    def label(self) -> str:
+        """``"Table II, BiSH-PA Pi1 (psb15 · fidelity · ...)"``."""
+        params = "" if self.params_label == _NA else f" {self.params_label}"
+        return f"Table {self.table}, {self.method}{params} ({self.variant_label})"
+
+    @property
+    def variant_label(self) -> str:
+        scan = [_scan_label(self.scan)] if self.scan else []
+        return " · ".join([self.dataset["name"], *(str(self.variant[k]) for k in _VARIANT if self.variant[k]), *scan])
+
+    @property
+    def slug(self) -> str:
+        s = "_".join([f"t{self.table}", self.dataset["name"], self.method, self.params_label,
+                      *(str(self.variant[k]) for k in _VARIANT if self.variant[k]),
+                      *(f"{k}{v}" for k, v in self.scan.items())])
+        return re.sub(r"[^A-Za-z0-9]+", "-", s).strip("-").lower()
+
+    @property
+    def summaries(self) -> list[dict]:
+        return [r["summary"] for r in self.runs]
+
+    @cached_property
+    def stats(self) -> dict:
+        """Pooled numbers: accuracies averaged over all repetitions of all runs, counts summed, time per cloud the
+        median of the runs' medians, stage means weighted by clouds."""
+        per_rep = [r for s in self.summaries for r in s["per_rep"]]
+        out = {}
+        for m in ("cat_acc", "seg_acc"):
+            v = np.array([r[m] for r in per_rep if r[m] is not None], np.float64)
+            out[m] = float(v.mean()) if v.size else None
+            out[m + "_std"] = float(v.std()) if v.size else None
+        times = [s["time_per_cloud_s"] for s in self.summaries if s["n_clouds"]]
+        weights = [s["n_clouds"] for s in self.summaries if s["n_clouds"]]
+        medians = [t["median"] for t in times if t.get("median") is not None]
+        out["time_per_cloud_s"] = float(np.median(medians)) if medians else None
+        stages = list(dict.fromkeys(k for t in times for k in t.get("stage_means", {})))
+        out["stage_means"] = {k: float(np.average([t["stage_means"].get(k, 0.0) for t in times], weights=weights))
+                              for k in stages}
+        out["stage_medians"] = {k: float(np.median([t["stages"][k] for t in times if k in t.get("stages", {})]))
+                                for k in stages}
+        out["n_clouds"] = sum(s["n_clouds"] for s in self.summaries)
+        out["repetitions"] = len(per_rep)
+        out["folds_done"] = sum(s["folds_done"] for s in self.summaries)
+        out["folds_expected"] = sum(s["folds_expected"] for s in self.summaries)
+        out["failed_folds"] = sum(len(s["failed_folds"]) for s in self.summaries)
+        out["complete"] = all(s["complete"] for s in self.summaries)
+        out["folds"] = sorted({r["protocol"]["folds"] for r in self.runs})
+        return out
+
+    def per_category(self) -> dict[str, dict]:
+        pooled: dict[str, dict] = {}
+        for s in self.summaries:
+            for cat, v in s["per_category"].items():
+                p = pooled.setdefault(cat, {"n": 0, "n_correct": 0, "points": 0, "points_correct": 0})
+                for k in p:
+                    p[k] += v[k]
+        for p in pooled.values():
+            p["cat_acc"] = 100.0 * p["n_correct"] / p["n"] if p["n"] else None
+            p["seg_acc"] = 100.0 * p["points_correct"] / p["points"] if p["points"] else None
+        return pooled
+
+    def confusion(self) -> tuple[list[str], np.ndarray]:
+        cats = list(dict.fromkeys(c for s in self.summaries for c in s["confusion"]["categories"]))
+        idx = {c: i for i, c in enumerate(cats)}
+        m = np.zeros((len(cats), len(cats)), np.int64)
+        for s in self.summaries:
+            sel = [idx[c] for c in s["confusion"]["categories"]]
+            m[np.ix_(sel, sel)] += np.asarray(s["confusion"]["matrix"], np.int64).reshape(len(sel), len(sel))
+        return cats, m
+
+    def devices(self) -> list[str]:
+        return list(dict.fromkeys(str((r.get("meta") or {}).get("device_name", "unknown")) for r in self.runs))
+
+    def status(self) -> str:
+        st = self.stats
+        if st["complete"]:
+            return "complete"
+        failed = f", {st['failed_folds']} failed" if st["failed_folds"] else ""
+        return f"partial: {st['folds_done']}/{st['folds_expected']} folds{failed}"
+
+
+
+def group_runs(runs: list[dict]) -> list[Row]:
+    """Group loaded runs (:func:`bishtorch.eval.summary.load_run`) into report rows, in a stable order."""
+    rows: dict[tuple, Row] = {}
+    for run in runs:
+        params = _params_name(run)
+        variant = {k: run.get(k) for k in _VARIANT}
+        scan = _scan_variant(run)
+        key = (run["table"], run["dataset"]["name"], run["method"], json.dumps(params, sort_keys=True),
+               *(str(variant[k]) for k in _VARIANT), json.dumps(scan, sort_keys=True))
+        rows.setdefault(key, Row(run["table"], run["dataset"], run["method"], params, variant,
+                                 scan=scan)).runs.append(run)
+    return [rows[k] for k in sorted(rows)]
+
+
+
+class Paper:
+    """The paper's numbers (``paper_results.json``)."""
+
+    def __init__(self, data: dict):
+        self.data = data
+        self.datasets = data.get("datasets", {})
+
+    def dataset_key(self, dataset: dict) -> str | None:
+        """The paper's dataset matching ours (by ``dataset.source``, else by name prefix), or ``None``."""
+        source = str(dataset.get("source") or "").lower()
+        name = str(dataset.get("name") or "").lower()
+        if source in SIMULATED:
+            return SIMULATED[source][0] if SIMULATED[source][0] in self.datasets else None
+        for key, d in self.datasets.items():
+            if source and source == str(d.get("source_key", key)).lower():
+                return key
+        for key in self.datasets:
+            if not source and name.startswith(key.lower()):
+                return key
+        return None
+
+    def table2(self, dataset: dict, params) -> dict | None:
+        t = self.data.get("table_ii", {})
+        if not isinstance(params, str) or self.dataset_key(dataset) != t.get("dataset"):
+            return None
+        return next((r for r in t.get("rows", []) if r["params"].lower() == params.lower()), None)
+
+    def table3(self, dataset: dict, method: str) -> dict | None:
+        key = self.dataset_key(dataset)
+        rows = self.data.get("table_iii", {}).get("rows", [])
+        return next((r for r in rows if r["dataset"] == key and r["method"].lower() == method.lower()), None)
+
+
+
+def _num(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+
+def fmt_acc(x, std=None) -> str:
+    """Accuracy in percent with 2 decimals (``± std`` when given and non-zero)."""
+    if not _num(x):
+        return _NA
+    return f"{x:.2f} ± {std:.2f}" if _num(std) and std > 0 else f"{x:.2f}"
+
+
+
+def fmt_diff(ours, paper) -> str:
+    return f"{ours - paper:+.2f}" if _num(ours) and _num(paper) else _NA
+
+
+
+def fmt_time(t) -> str:
+    """Seconds with 2-3 significant digits."""
+    if not _num(t):
+        return _NA
+    if isinstance(t, int):
+        return str(t)
+    return f"{t:.0f}" if abs(t) >= 100 else f"{t:#.3g}"
+
+
+
+def completeness_stats(row: Row) -> dict:
+    """A completeness row's pooled extras: objects not observed (summed), mean views kept and used (weighted by
+    clouds), filter fallbacks (summed)."""
+    cs = [(s["completeness"], s["n_clouds"]) for s in row.summaries if isinstance(s.get("completeness"), dict)]
+    out = {"not_observed": sum(c.get("not_observed") or 0 for c, _ in cs),
+           "filter_fallbacks": sum(c.get("filter_fallbacks") or 0 for c, _ in cs)}
+    for k in ("views_kept_mean", "views_used_mean"):
+        vw = [(c[k], n) for c, n in cs if _num(c.get(k)) and n]
+        out[k] = float(np.average([v for v, _ in vw], weights=[n for _, n in vw])) if vw else None
+    return out
+
+
+
+def _num_views(row: Row):
+    return (row.runs[0].get("params") or {}).get("num_views")
+
+
+
+def _completeness_groups(rows: list[Row]) -> dict[str, list[Row]]:
+    """Completeness rows grouped by everything but the scan level and filter (one plot / table each)."""
+    groups: dict[str, list[Row]] = {}
+    for r in rows:
+        if r.scan:
+            label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
+                                *(str(r.variant[k]) for k in _VARIANT if r.variant[k])])
+            groups.setdefault(label, []).append(r)
+    for g in groups.values():
+        g.sort(key=lambda r: (bool(r.scan.get("view_filter")), r.scan.get("test_fraction") or 0.0))
+    return groups
+
+
+
+def _load_examples(row: Row, per_category: int) -> dict[str, list[tuple[str, dict]]]:
+    out: dict[str, list[tuple[str, dict]]] = {}
+    for run in row.runs:
+        for path in sorted((Path(run["run_dir"]) / "examples").glob("*.npz")):
+            with np.load(path, allow_pickle=False) as z:
+                ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "category", "predicted") if k in z}
+            if not {"points", "gt", "pred"} <= set(ex):
+                continue
+            ex.setdefault("label_names", np.array([], str))
+            cat = str(ex.get("category", "?"))
+            ex["predicted"] = str(ex.get("predicted", "?"))
+            if len(out.setdefault(cat, [])) < per_category:
+                out[cat].append((path.stem, ex))
+    return out
+
+
+
+def _rel(path: str | Path) -> str:
+    p = Path(path).resolve()
+    for base in (Path.cwd().resolve(), REPO_ROOT):
+        try:
+            return p.relative_to(base).as_posix()
+        except ValueError:
+            pass
+    return p.as_posix()
