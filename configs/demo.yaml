@@ -13,7 +13,7 @@ holdout: null        # object name; null = the first object of the first categor
 out_dir: outputs/demo
 device: cpu          # cpu | cuda | auto
 
-# The scene part (DemoSceneCfg in bishtorch/cli/scene.py): two procedural objects that are not in the bank,
+# The scene part (DemoSceneCfg in bishtorch/cli/settings.py): two procedural objects that are not in the bank,
 # scanned on the table, recorded (scan.mcap), fused, clustered and segmented against the bank of all objects.
 scene:
   enabled: true
@@ -28,7 +28,7 @@ scene:
     poses_per_arc: 8       # the default path: two arcs of 8 poses (16; with 8 poses the cup's handle is barely seen)
     ik_starts: 4           # IK from fewer starts than the default 15 (same joints to 1e-5 rad, ~2x faster)
     ik_iters: 80
-  grasp:                   # then the grasping task on the scene (DemoGraspCfg, bishtorch/cli/grasp.py): grasp.png
+  grasp:                   # then the grasping task on the scene (DemoGraspCfg, bishtorch/cli/settings.py): grasp.png
     enabled: true
     category: cup
     part: handle

@@ -1,4 +1,4 @@
-# bishtorch rd-build: build the simulated RD-like dataset (bishtorch/scene/rd_dataset.py; not the paper's real
+# bishtorch rd-build: build the simulated RD-like dataset (bishtorch/task/rd_build.py; not the paper's real
 # scans) into `out`: procedural objects scanned in simulation along the scan path, fused, cut out as labelled
 # clouds at every completeness level, with the scan poses and the fused scene maps the viewpoint filter needs.
 #   bishtorch rd-build                                  # 34 objects (10 jug, 7 hammer, 8 fourleg, 9 cup), ~7 min CPU

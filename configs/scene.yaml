@@ -1,5 +1,5 @@
 # bishtorch segment-scene REC.mcap: fuse a scan recording, cut out the objects, categorize and segment them with
-# BiSH-PA (SegmentSceneCfg in bishtorch/cli/scene.py). The bank's data / views / render / bank / bish groups are
+# BiSH-PA (SegmentSceneCfg in bishtorch/cli/settings.py). The bank's data / views / render / bank / bish groups are
 # those of the demo; `pipeline` must equal `scene.pipeline` of configs/demo.yaml to reproduce the demo's scene.
 defaults:
   - data: procedural

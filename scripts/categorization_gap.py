@@ -40,7 +40,7 @@ from bishtorch.eval.protocol import build_view_store, fold_bank
 from bishtorch.ops.slab_dp import INF_COST
 from bishtorch.pipeline.match import category_scores
 from bishtorch.pipeline.render import render_views
-from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
+from bishtorch.pipeline.segmenter import BishSegmenter
 from bishtorch.provenance import metadata, read_json, write_json
 from bishtorch.structures import CloudBatch
 
@@ -131,7 +131,7 @@ def main() -> None:
     t0 = time.perf_counter()
     dataset = ObjectDataset.from_cfg(cfg.data, progress=True)
     clouds = dataset.clouds(progress=True)
-    seg_cfg = SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish)
+    seg_cfg = cfg.segmenter_cfg()
     store = build_view_store(clouds, seg_cfg, cfg.protocol.batch_clouds, progress=True)
     cats = store.bank.categories
     C = len(cats)

@@ -4,11 +4,9 @@ import pytest
 
 from baselines.pointnet.config import TrainRunCfg
 from bishtorch.cli.demo import build_settings as build_demo_settings
-from bishtorch.cli.settings import GraspCfg
 from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.cli.rd_build import RDBuildCfg
-from bishtorch.cli.settings import SegmentSceneCfg
-from bishtorch.cli.settings import DemoCfg, EvalCfg
+from bishtorch.cli.settings import DemoCfg, EvalCfg, GraspCfg, SegmentSceneCfg
 from bishtorch.cli.trials import make_cfg as make_trials_cfg
 from bishtorch.config.convert import ConfigError, build
 from bishtorch.eval.trials import TrialsCfg
@@ -108,3 +106,21 @@ def test_paper_tables_sweep_the_paper_settings():
         cfg = build(EvalCfg, compose("evaluate", [f"params={name}"]))
         n_views = len(view_rotations(cfg.views))
         assert (cfg.render.image_size, cfg.bank.k_data, cfg.bish.k_test, n_views) == (size, kd, kt, views)
+
+
+def test_build_frozen_settings_with_literal_fields():
+    """Run settings are frozen; a ``Literal`` field rejects other values with the key path."""
+    import dataclasses
+
+    from bishtorch.cli.settings import GraspCfg, SegmentSceneCfg
+    from bishtorch.config.convert import ConfigError
+    from bishtorch.perception.viewpoint_filter import ViewFilterCfg
+
+    cfg = build(SegmentSceneCfg, {"pipeline": {"view_filter": {"on_empty": "none"}}})
+    assert cfg.pipeline.view_filter == ViewFilterCfg(on_empty="none")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.category = "cup"
+    with pytest.raises(ConfigError, match=r"pipeline\.view_filter\.on_empty"):
+        build(GraspCfg, {"pipeline": {"view_filter": {"on_empty": "maybe"}}})
+    with pytest.raises(ConfigError, match=r"data\.source"):
+        build(SegmentSceneCfg, {"data": {"source": "nowhere"}})

@@ -1,9 +1,9 @@
 """Benchmark: reaching a grasp (IK, collision world, trajectory optimisation, RRT-Connect fallback) on the CPU.
 
 Run with ``python -m bishtorch.benchmarks.bm_plan`` (writes ``experiments/benchmarks/plan.json``). The world is the
-default workspace at ``R_octree = 2 cm`` (:func:`bishtorch.testing.scenes.plan.box_grid`): the table layer, a 6 x 4 x 10 cm
-target object (occupied; its surface points clear the voxels within ``2 R_octree``) and a wall between the scan
-end (:data:`~bishtorch.testing.scenes.plan.Q_SCAN_END`) and the object. Timed:
+default workspace at ``R_octree = 2 cm`` (:func:`bishtorch.testing.scenes.plan.box_grid`): the table layer, a 6 x 4
+x 10 cm target object (occupied; its surface points clear the voxels within ``2 R_octree``) and a wall between the
+scan end (:data:`~bishtorch.testing.scenes.plan.Q_SCAN_END`) and the object. Timed:
 
 - ``ik_20x16``: :func:`~bishtorch.plan.ik.solve_ik` of 20 candidate pre-grasp poses (top grasps around the
   object, yaw in 18 deg steps) x 16 seeds;

@@ -6,7 +6,8 @@ procedural jug (``make_object("jug", 0)``) placed on the table with seed 0; the 
 
 - ``simulate_fuse``: :func:`~bishtorch.scene.scan.simulate_scan` (ray casting + noise) + TSDF fusion
   (:func:`~bishtorch.perception.stages.fuse_scan`, ``ScenePipelineCfg().fusion``), target <= 10 s;
-- ``clusters``: table plane + Euclidean clusters (:func:`~bishtorch.perception.stages.extract_objects`), target <= 0.5 s;
+- ``clusters``: table plane + Euclidean clusters (:func:`~bishtorch.perception.stages.extract_objects`), target
+  <= 0.5 s;
 - ``view_filter``: the viewpoint-aware filter of the jug's cluster against the 16 poses with the fused map as
   occluders, the binned occluder test (default ``cell_size``) and the all-pairs one (``cell_size=None``),
   target <= 10 ms; both must give the same result. Timed with 1 torch thread and the default count (the

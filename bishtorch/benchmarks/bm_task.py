@@ -1,13 +1,12 @@
 """Benchmark: the whole planning of one grasping task (grasp planning + motion planning) on the CPU.
 
 Run with ``python -m bishtorch.benchmarks.bm_task`` (writes ``experiments/benchmarks/task.json``). The scene is
-:func:`bishtorch.testing.scenes.task.build` (a 14 cm mug and a hammer, 160 x 120 camera, 12 scan poses, fused, clustered and
-segmented against a 64 px bank); the task is "grasp the cup by its handle". Timed, with the scene stages done
-once beforehand: :func:`bishtorch.task.grasp_task` from the segmented clusters to the chosen grasp and its
-trajectory (target choice, GPD-style candidates on the predicted handle against the whole map, the collision
-world from the occupancy grid, IK + motion planning in score order), target <= 2 s; and its two phases as
-reported in ``TaskResult.seconds``. Each with 1 torch thread and with the default count.
-"""
+:func:`bishtorch.testing.scenes.task.build` (a 14 cm mug and a hammer, 160 x 120 camera, 12 scan poses, fused,
+clustered and segmented against a 64 px bank); the task is "grasp the cup by its handle". Timed, with the scene
+stages done once beforehand: :func:`bishtorch.task.grasp_task` from the segmented clusters to the chosen grasp and
+its trajectory (target choice, GPD-style candidates on the predicted handle against the whole map, the collision
+world from the occupancy grid, IK + motion planning in score order), target <= 2 s; and its two phases as reported
+in ``TaskResult.seconds``. Each with 1 torch thread and with the default count. """
 
 import os
 

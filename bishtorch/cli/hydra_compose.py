@@ -22,22 +22,3 @@ def compose(config_name: str, overrides: list[str] | None = None, config_dir: Pa
     out = OmegaConf.to_container(cfg, resolve=True)
     out.pop("hydra", None)
     return out
-
-
-def compose_or_report(prog: str, config_name: str, overrides: list[str], make):
-    """``make(compose(config_name, overrides))`` -> typed settings, or ``None`` after printing ``prog: error``
-    to stderr when a setting is bad (``ConfigError``) or an override fails in Hydra / OmegaConf."""
-    import sys
-
-    from bishtorch.config.convert import ConfigError
-
-    try:
-        return make(compose(config_name, overrides))
-    except ConfigError as e:
-        print(f"{prog}: {e}", file=sys.stderr)
-        return None
-    except Exception as e:  # noqa: BLE001 - Hydra's override errors: print them, the caller exits 2
-        if type(e).__module__.split(".")[0] not in ("hydra", "omegaconf"):
-            raise
-        print(f"{prog}: {e}", file=sys.stderr)
-        return None

@@ -18,7 +18,7 @@ from bishtorch.data.surfels import SurfelCfg
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
 
-@dataclass
+@dataclass(frozen=True)
 class DataCfg:
     """Which objects to load and how to turn them into clouds.
 

@@ -55,11 +55,12 @@ from bishtorch.pipeline.render import render_views
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.provenance import git_commit, read_json, write_bytes, write_json
 from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
+from bishtorch.task.bank import segmenter_cfg
 
 RUN_FORMAT = 1
 
 
-@dataclass
+@dataclass(frozen=True)
 class ProtocolCfg:
     """Cross-validation protocol.
 
@@ -331,7 +332,7 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
         return paths
     tests = _TestLevel(dataset, protocol) if protocol.completeness else None
     clouds = [c.to(device) for c in dataset.clouds(progress=progress)]
-    store = build_view_store(clouds, SegmenterCfg(cfg.views, cfg.render, cfg.bank, cfg.bish),
+    store = build_view_store(clouds, segmenter_cfg(cfg),
                              protocol.batch_clouds, progress)
     examples = _example_objects(dataset, protocol.examples_per_category)
     commit, dirty = git_commit()                     # per fold: a resumed run may span several commits

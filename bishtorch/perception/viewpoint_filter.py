@@ -29,7 +29,7 @@ segmenter then raises); ``"raise"`` raises ``ValueError``.
 import math
 import warnings
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import torch
 from torch import Tensor
@@ -70,7 +70,7 @@ class ViewFilterCfg:
     end_margin: float = 0.02
     min_hits: int = 1
     all_pairs: bool = False
-    on_empty: str = "all"
+    on_empty: Literal["all", "none", "raise"] = "all"
     max_elems: int = 2**24
     cell_size: float | None = 0.04
 

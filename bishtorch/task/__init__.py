@@ -37,6 +37,8 @@ from bishtorch.task.grasping import (
     grasp_task,
     part_index,
 )
+from bishtorch.task.recorded import BankSource, grasp_recording, segment_recording
+from bishtorch.task.records import cluster_records, grasp_record, start_configuration
 from bishtorch.task.settings import TaskCfg
 from bishtorch.task.world import clear_spheres, collision_world
 
@@ -45,5 +47,6 @@ __all__ = [
     "ClusterResult", "SceneResult", "ScenePipelineCfg", "SceneStagesCfg", "TaskCfg", "TaskError", "TaskResult",
     "bank_cache_path", "choose_target", "clear_spheres", "collision_world", "evaluate_grasp", "fuse_and_cluster",
     "grasp_scene", "grasp_task", "part_index", "run_scene", "segment_cluster", "segment_clusters", "segment_map",
-    "segment_scan", "segmenter_cfg", "segmenter_for",
+    "segment_scan", "segmenter_cfg", "segmenter_for", "BankSource", "cluster_records", "grasp_record",
+    "grasp_recording", "segment_recording", "start_configuration",
 ]

@@ -1,5 +1,5 @@
 # Orbbec Astra-S-like structured-light depth camera (the paper's eye-in-hand sensor), CameraCfg in
-# bishtorch/scene/camera.py. Provenance (none checked against a datasheet in this repository):
+# bishtorch/sensor/camera.py. Provenance (none checked against a datasheet in this repository):
 #  - 640 x 480 depth at 30 fps and a 0.4-2 m range: Orbbec's Astra S product sheet as remembered;
 #  - fx = fy = 570.3 px: the OpenNI / ROS default for PrimeSense-class sensors, commonly used for Astra;
 #    it gives a 58.6 x 45.6 deg field of view (the sheet quotes about 60 x 49.5 deg);

@@ -176,8 +176,8 @@ def test_configs_share_the_pipeline():
     from bishtorch.cli.demo import build_settings
     from bishtorch.cli.hydra_compose import compose
     from bishtorch.cli.settings import SegmentSceneCfg
-    from bishtorch.task import SceneStagesCfg
     from bishtorch.config.convert import build
+    from bishtorch.task import SceneStagesCfg
 
     demo, scene = compose("demo"), compose("scene")
     assert demo["scene"]["pipeline"] == scene["pipeline"]
@@ -230,12 +230,12 @@ def test_demo_scene_reproduced_from_recording(tmp_path, capsys):
 def test_bank_without_equals_bank_built_without(tmp_path):
     """The demo's held-out bank (the full bank minus one object, prototypes from the full distances) is the bank
     built from the other clouds."""
-    from bishtorch.task.bank import bank_without, build_bank
     from bishtorch.data.dataset import DataCfg, ObjectDataset
     from bishtorch.data.surfels import SurfelCfg
     from bishtorch.pipeline.bank import BankCfg, ImageBank
     from bishtorch.pipeline.render import RenderCfg
     from bishtorch.pipeline.segmenter import SegmenterCfg
+    from bishtorch.task.bank import bank_without, build_bank
 
     ds = ObjectDataset.from_cfg(DataCfg(per_category=3, surfels=SurfelCfg(method="sample", num_points=300,
                                                                            half_diagonal_m=None, radius_rule="knn"),
