@@ -3,7 +3,7 @@
 On a machine shared with other jobs (more runnable threads than cores), torch's intra-op thread pool is
 slower with 2 threads than with 1: its OpenMP workers wait for each other at every parallel region while the
 scheduler runs someone else, and a region lasts microseconds (the BiSH kernels are many small tensor ops).
-``tests/benchmarks/bm_threads.py`` (``bishtorch bench threads``) measures the matching and the segmenter with
+``bishtorch/benchmarks/bm_threads.py`` (``bishtorch bench threads``) measures the matching and the segmenter with
 1 and 2 threads, quiet and under a background load, with OpenMP's default wait policy and with
 ``OMP_WAIT_POLICY=PASSIVE`` / ``KMP_BLOCKTIME=0`` (see the README's speed section for the table).
 

@@ -48,7 +48,7 @@ def clouds_file(tiny: bool) -> Path:
 def prepare(tiny: bool) -> Path:
     """Build (with trimesh) and write the procedural clouds of the segmenter benchmark."""
     sys.path.insert(0, str(REPO))
-    from tests.benchmarks.bm_segmenter import procedural_clouds
+    from bishtorch.benchmarks.bm_segmenter import procedural_clouds
 
     path = clouds_file(tiny)
     path.unlink(missing_ok=True)
@@ -147,16 +147,18 @@ def run(device: str, out: Path, dry_run: bool, budget_s: float = 470.0) -> int:
         steps["pytest"].update(_junit(out / "pytest.xml", (out / "pytest.txt").read_text()))
         tiny = ["--tiny"] if dry_run else []
         configs = ", configs=((1, 'numba'),)" if device == "cpu" else ""  # one CPU config in the dry run
-        render = ("from tests.benchmarks import bm_render as b; from tests.benchmarks.common import write_result; "
+        render = ("from bishtorch.benchmarks import bm_render as b; "
+                  "from bishtorch.benchmarks.common import write_result; "
                   f"r = b.run({device!r}, repeats={1 if dry_run else 5}, naive_views=(){configs}); "
                   f"print(write_result('render', {{{device!r}: r}}, device={device!r}))")
         _step("bench_render", py + ["-c", render], env, out, 90, steps)
-        _step("bench_bish", py + ["-m", "tests.benchmarks.bm_bish", "--device", device] + tiny, env, out, 150, steps)
-        _step("bench_segmenter", py + ["-m", "tests.benchmarks.bm_segmenter", "--device", device, "--source",
+        _step("bench_bish", py + ["-m", "bishtorch.benchmarks.bm_bish", "--device", device] + tiny, env, out, 150,
+              steps)
+        _step("bench_segmenter", py + ["-m", "bishtorch.benchmarks.bm_segmenter", "--device", device, "--source",
                                        "procedural", "--clouds", str(clouds), "--repeats", "1" if dry_run else "3"]
               + tiny, env, out, 150, steps)
         if not dry_run:
-            _step("bench_pointnet", py + ["-m", "tests.benchmarks.bm_pointnet", "--device", device], env, out, 120,
+            _step("bench_pointnet", py + ["-m", "bishtorch.benchmarks.bm_pointnet", "--device", device], env, out, 120,
                   steps)
     t = steps["pytest"]
     log["ok"] = (all(s["rc"] == 0 for k, s in steps.items() if k != "pytest")

@@ -23,11 +23,9 @@ from bishtorch.grasp.physics import (
     simulate_grasp,
 )
 from bishtorch.paths import REPO_ROOT
+from bishtorch.testing.samples import CAP, CENTER, CYLINDER
 
 pytest.importorskip("mujoco")
-
-CENTER = (0.9, 0.0, 0.06)  # a 6 cm wide, 12 cm tall cylinder standing on the table (top at z = 0)
-
 
 def _at(xyz) -> np.ndarray:
     T = np.eye(4)
@@ -35,8 +33,6 @@ def _at(xyz) -> np.ndarray:
     return T
 
 
-CYLINDER = Piece(label=0, kind="cylinder", size=(0.03, 0.06), pose=_at(CENTER))
-CAP = Piece(label=1, kind="box", size=(0.02, 0.02, 0.015), pose=_at((0.9, 0.0, 0.135)))  # part 1 on top
 
 
 class TestSimulateGrasp:

@@ -11,7 +11,8 @@ from bishtorch.ops.image_distance import image_distance, prepare_slabs, slab_cos
 from bishtorch.ops.slab_dp import INF_COST
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.structures import Slabs
-from tests.ops.test_slabs import blob_batch, ellipse, rect
+from bishtorch.testing.samples import blob_batch, ellipse
+from tests.ops.test_slabs import rect
 
 
 def image_distance_naive(th: Slabs, tv: Slabs, bh: Slabs, bv: Slabs, mode="fidelity") -> np.ndarray:

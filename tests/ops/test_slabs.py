@@ -6,35 +6,7 @@ import torch
 
 from bishtorch._reference.slabs import cut_slabs_naive
 from bishtorch.ops.slabs import cut_slabs, cut_slabs_hv
-
-
-def ellipse(H: int, W: int, cy: float, cx: float, ry: float, rx: float) -> np.ndarray:
-    y, x = np.mgrid[:H, :W]
-    return ((y - cy) / ry) ** 2 + ((x - cx) / rx) ** 2 <= 1.0
-
-
-def blob_image(rng: np.random.Generator, H: int = 256, W: int = 256) -> np.ndarray:
-    """A render-like silhouette: union of ellipses and bars, minus elliptic holes, sometimes two
-    components stacked with a gap, sometimes ragged edges. Keeps a margin of ``H/16`` pixels."""
-    m = np.zeros((H, W), dtype=bool)
-    cy, cx = H / 2, W / 2
-    for _ in range(rng.integers(1, 4)):
-        m |= ellipse(H, W, cy + rng.uniform(-H / 6, H / 6), cx + rng.uniform(-W / 6, W / 6),
-                     rng.uniform(H / 12, H / 3.5), rng.uniform(W / 12, W / 3.5))
-    if rng.random() < 0.5:  # a bar (leg, handle)
-        y0, x0 = int(rng.uniform(H / 8, H / 2)), int(rng.uniform(W / 8, 3 * W / 4))
-        m[y0:y0 + int(rng.uniform(H / 8, H / 3)), x0:x0 + int(rng.uniform(2, W / 10))] = True
-    for _ in range(rng.integers(0, 3)):  # holes
-        m &= ~ellipse(H, W, cy + rng.uniform(-H / 8, H / 8), cx + rng.uniform(-W / 8, W / 8),
-                      rng.uniform(2, H / 12), rng.uniform(2, W / 12))
-    if rng.random() < 0.25:  # empty band: two components stacked
-        y = int(rng.uniform(H / 3, 2 * H / 3))
-        m[y:y + rng.integers(1, 6)] = False
-    if rng.random() < 0.3:  # ragged boundary
-        m ^= (rng.random((H, W)) < 0.02) & ellipse(H, W, cy, cx, H / 3, W / 3)
-    g = H // 16
-    m[:g], m[-g:], m[:, :g], m[:, -g:] = False, False, False, False
-    return m
+from bishtorch.testing.samples import blob_batch
 
 
 def fuzz_image(rng: np.random.Generator, H: int = 40, W: int = 36) -> np.ndarray:
@@ -51,11 +23,6 @@ def fuzz_image(rng: np.random.Generator, H: int = 40, W: int = 36) -> np.ndarray
             m[y:y + h, s:e + 1] = True
         y += h + int(rng.integers(0, 4))
     return m
-
-
-def blob_batch(n: int, H: int = 256, W: int = 256, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    return np.stack([blob_image(rng, H, W) for _ in range(n)])
 
 
 def as_list(s, i=None) -> list[tuple[int, int, int]]:

@@ -6,7 +6,6 @@ import torch
 
 from bishtorch._reference.slab_dp import slab_dp_backtrack_naive
 from bishtorch._reference.transfer import _nearest_naive, _spiral_naive, transfer_labels_naive
-from bishtorch.golden.transfer import slabs_from_npz
 from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.ops.transfer import (
     PixelMap,
@@ -17,6 +16,7 @@ from bishtorch.ops.transfer import (
     transfer_labels,
 )
 from bishtorch.structures import Slabs
+from bishtorch.testing.golden.transfer import slabs_from_npz
 
 
 def _random_slabs(rng, size, K):

@@ -8,28 +8,8 @@ import torch
 from bishtorch.pipeline.render import RenderCfg, label_images, render_views, silhouettes
 from bishtorch.pipeline.views import ViewsCfg, invert_rigid
 from bishtorch.structures import CloudBatch, SurfelCloud
+from bishtorch.testing.samples import blob_cloud
 from tests.conftest import one_torch_thread
-
-
-def blob_cloud(n=3000, seed=0, semi_axes=(0.10, 0.07, 0.05), radius=0.01, noise=0.03, quantum=None,
-               name="blob") -> SurfelCloud:
-    """A noisy ellipsoid of surfels (metres): about 20 cm long, 1 cm disks, 3 part labels by x.
-
-    Args:
-        quantum: if set, coordinates are rounded to multiples of it (e.g. ``2**-10``), so that adding
-            a dyadic translation is exact in float32.
-    """
-    g = torch.Generator().manual_seed(seed)
-    d = torch.nn.functional.normalize(torch.randn(n, 3, generator=g, dtype=torch.float64), dim=-1)
-    ax = torch.tensor(semi_axes, dtype=torch.float64)
-    pts = d * ax * (1.0 + noise * torch.randn(n, 1, generator=g, dtype=torch.float64))
-    nrm = torch.nn.functional.normalize(d / ax, dim=-1)
-    if quantum is not None:
-        pts = torch.round(pts / quantum) * quantum
-    labels = torch.bucketize(pts[:, 0].contiguous(), torch.tensor([-0.03, 0.03], dtype=torch.float64))
-    return SurfelCloud(name, "blob", pts.float(), nrm.float(), torch.full((n,), float(radius)), labels,
-                       ("left", "middle", "right"))
-
 
 _one_thread = pytest.fixture(autouse=True, scope="module")(one_torch_thread)
 

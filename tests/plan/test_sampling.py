@@ -17,7 +17,7 @@ from bishtorch.plan.sampling import OMPLCfg, ompl_connect
 from bishtorch.plan.trajopt import BUDGET_EXHAUSTED, NO_PATH, SUCCESS, PlanCfg, TrajOptCfg, plan_grasp
 from bishtorch.plan.validate import path_valid
 from bishtorch.robot.kinematics import Robot
-from tests.plan.scenes import Q_SCAN_END, WALL, box_grid, down_pose, model_for
+from bishtorch.testing.scenes.plan import Q_SCAN_END, WALL, box_grid, down_pose, model_for
 from tests.plan.test_trajopt import GOAL, _assert_collision_free, _pre_grasp_solution
 
 pytest.importorskip("ompl")

@@ -22,7 +22,7 @@ from bishtorch.plan.trajopt import (
 )
 from bishtorch.plan.validate import densify, path_valid, validate_paths
 from bishtorch.robot.kinematics import pose_error
-from tests.plan.scenes import Q_SCAN_END, box_grid, down_pose, model_for
+from bishtorch.testing.scenes.plan import Q_SCAN_END, box_grid, down_pose, model_for
 
 GOAL = (0.95, -0.2, 0.12)
 FINE = math.radians(0.25)
