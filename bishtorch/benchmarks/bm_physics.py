@@ -18,7 +18,7 @@ import numpy as np
 from bishtorch.benchmarks.common import cpu_only_args, time_fn, write_result
 from bishtorch.data.procedural import make_object
 from bishtorch.grasp.physics import pieces_from_mesh, side_grasp, simulate_grasp
-from bishtorch.testing.samples import CENTER, CYLINDER
+from bishtorch.testing.scenes.physics import CENTER, CYLINDER
 
 
 def _cup():

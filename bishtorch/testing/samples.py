@@ -1,12 +1,13 @@
 """Synthetic inputs shared by the tests and the benchmarks (so that a benchmark runs from an installed package,
-without ``tests/``): render-like silhouettes, a surfel blob, a cylinder for the physics check."""
+without ``tests/``): render-like silhouettes and a surfel blob (the physics check's cylinder is in
+:mod:`bishtorch.testing.scenes.physics`)."""
 
 import numpy as np
 import torch
 
 from bishtorch.structures import SurfelCloud
 
-__all__ = ["ellipse", "blob_image", "blob_batch", "blob_cloud", "CENTER", "CYLINDER", "CAP"]
+__all__ = ["ellipse", "blob_image", "blob_batch", "blob_cloud"]
 
 
 def ellipse(H: int, W: int, cy: float, cx: float, ry: float, rx: float) -> np.ndarray:
@@ -61,20 +62,3 @@ def blob_cloud(n=3000, seed=0, semi_axes=(0.10, 0.07, 0.05), radius=0.01, noise=
     labels = torch.bucketize(pts[:, 0].contiguous(), torch.tensor([-0.03, 0.03], dtype=torch.float64))
     return SurfelCloud(name, "blob", pts.float(), nrm.float(), torch.full((n,), float(radius)), labels,
                        ("left", "middle", "right"))
-
-
-def _at(xyz) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = xyz
-    return T
-
-
-def _piece(**kw):
-    from bishtorch.grasp.physics import Piece  # the physics module imports mujoco lazily; Piece is plain data
-
-    return Piece(**kw)
-
-
-CENTER = (0.9, 0.0, 0.06)  # a 6 cm wide, 12 cm tall cylinder standing on the table (top at z = 0)
-CYLINDER = _piece(label=0, kind="cylinder", size=(0.03, 0.06), pose=_at(CENTER))
-CAP = _piece(label=1, kind="box", size=(0.02, 0.02, 0.015), pose=_at((0.9, 0.0, 0.135)))  # part 1 on top

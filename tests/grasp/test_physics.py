@@ -23,7 +23,7 @@ from bishtorch.grasp.physics import (
     simulate_grasp,
 )
 from bishtorch.paths import REPO_ROOT
-from bishtorch.testing.samples import CAP, CENTER, CYLINDER
+from bishtorch.testing.scenes.physics import CAP, CENTER, CYLINDER
 
 pytest.importorskip("mujoco")
 

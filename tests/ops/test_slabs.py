@@ -386,7 +386,7 @@ def test_golden_slabs_per_backend(golden_root, backend):
     """Every image of the golden ``slabs`` set, K = 5 and 10, h and v, with each backend."""
     if backend == "numba":
         pytest.importorskip("numba")
-    from bishtorch.golden.slabs import slab_mismatch, slabs_from_npz
+    from bishtorch.testing.golden.slabs import slab_mismatch, slabs_from_npz
 
     path = golden_root / "slabs" / "slabs.npz"
     if not path.is_file():
