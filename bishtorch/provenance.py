@@ -67,6 +67,7 @@ def metadata(device: torch.device | str = "cpu") -> dict:
         "device": str(device),
         "device_name": device_name(device),
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "load_avg": [round(x, 2) for x in os.getloadavg()],  # 1, 5, 15 min, when written: how busy the machine was
     }
     if device.type == "cuda":
         meta["cuda"] = torch.version.cuda

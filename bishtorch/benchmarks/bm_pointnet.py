@@ -144,7 +144,10 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
         torch.set_num_threads(threads)
     old = model_at(before) if before else None
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
+    import os
+
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
+               "load_avg_start": [round(x, 2) for x in os.getloadavg()],
                "before": before if old is not None else None, "runs": {}}
     for dev in devices:
         for amp in [False, True] if torch.device(dev).type == "cuda" else [False]:
