@@ -28,9 +28,9 @@ def test_demo_tiny(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert "scene" not in summary and not (out / "scan.mcap").exists()
     assert summary["holdout"] == "cup_0000" and summary["bank_objects"] == 7
-    assert summary["predicted_category"] in summary["dataset"]["categories"]
-    if summary["category_correct"]:
-        assert 0.0 <= summary["point_accuracy"] <= 1.0
+    # seeded and deterministic: the held-out cup is called a cup against 7 bank objects, and most points are right
+    assert summary["predicted_category"] == "cup" and summary["category_correct"] is True
+    assert 0.7 <= summary["point_accuracy"] <= 1.0
     for name in ("silhouettes.png", "labels.png", "segmentation.png", "cloud.ply", "cloud_predicted.ply"):
         assert (out / name).stat().st_size > 0
     assert "point accuracy" in capsys.readouterr().out

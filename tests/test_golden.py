@@ -16,19 +16,27 @@ def test_golden_set_agrees(golden_root, module):
     assert res.n_agree == res.n_cases, res.worst
 
 
-def test_cli_reports_missing_checker(golden_root, tmp_path, capsys):
-    (tmp_path / "excluded").mkdir()  # a known set without a checker module counts as a failure
-    (tmp_path / "rows").symlink_to(golden_root / "rows")
+def test_cli_reports_missing_checker(golden_root, tmp_path, capsys, monkeypatch):
+    """A known set whose checker module does not exist counts as a failure (exit 1), the others still run."""
     if not (golden_root / "rows").is_dir():
         pytest.skip("no golden rows")
-    code = cli.main([str(tmp_path), "--sets", "rows,excluded"])
+    (tmp_path / "rows").symlink_to(golden_root / "rows")
+    (tmp_path / "future").mkdir()
+    monkeypatch.setattr(cli, "KNOWN_SETS", (*cli.KNOWN_SETS, "future"))  # a set without bishtorch...golden.future
+    code = cli.main([str(tmp_path), "--sets", "rows,future"])
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("rows: ") and "cases agree" in out[0]
+    assert "future: not implemented" in out and code == 1
     assert out[-1].startswith("golden: ") and out[-1].endswith("cases agree")
-    try:
-        import bishtorch.testing.golden.excluded  # noqa: F401  (another engineer's module, may exist)
-    except ModuleNotFoundError:
-        assert "excluded: not implemented" in out and code == 1
+
+
+def test_cli_refuses_sets_without_cases(tmp_path, capsys):
+    """Set folders that hold no case check nothing: an error (exit 2), not '0/0 cases agree' and exit 0."""
+    (tmp_path / "rows").mkdir()
+    (tmp_path / "slabs").mkdir()
+    assert cli.main([str(tmp_path)]) == 2
+    captured = capsys.readouterr()
+    assert "no golden case found" in captured.err and "golden: 0/0" not in captured.out
 
 
 def test_transfer_set_slabs_agree(golden_root):

@@ -26,16 +26,16 @@ def test_pipeline_votes_from_stored_maps(golden_root):
 
 def test_transfer_set_recut(golden_root):
     r = transfer.check_set(_dir(golden_root, "transfer"), "fidelity", recut=True)
-    assert r.n_agree == r.n_cases, r.worst
+    assert r.n_cases > 0 and r.n_agree == r.n_cases, r.worst
 
 
 def test_pipeline_full_chain(golden_root):
     r = pipeline.check_set(_dir(golden_root, "pipeline"), "fidelity", source="chain")
-    assert r.n_agree == r.n_cases, r.worst
+    assert r.n_cases > 0 and r.n_agree == r.n_cases, r.worst
 
 
 def test_excluded_handled(golden_root):
     for mode in ("fidelity", "clean"):
         r = excluded.check_set(_dir(golden_root, "excluded"), mode)
         assert not r.counts_for_exit
-        assert r.n_agree == r.n_cases, r.worst
+        assert r.n_cases > 0 and r.n_agree == r.n_cases, r.worst

@@ -83,6 +83,9 @@ def main(argv: list[str] | None = None) -> int:
             agree += res.n_agree
             if args.mode == "fidelity" and res.n_agree != res.n_cases:
                 failed = True
+    if total == 0 and not failed:
+        print(f"golden-check: no golden case found in the set folders of {root}", file=sys.stderr)
+        return 2
     print(f"golden: {agree}/{total} cases agree")
     return 1 if failed else 0
 
