@@ -2,6 +2,7 @@
 optimality for 3 labels, against brute-force enumeration on tiny graphs."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -74,9 +75,18 @@ class TestAlphaExpansion:
             )
             assert abs(got - best) < 1e-9
 
-    def test_graphcut_labels_smoke(self):
-        pts = torch.rand(30, 3)
-        votes = torch.rand(30, 4)
-        lab = graphcut_labels(pts, votes, k=5)
-        assert lab.shape == (30,) and int(lab.min()) >= 0 and int(lab.max()) < 4
-        assert torch.isfinite(data_term(torch.zeros(3, 4))).all()
+    def test_graphcut_labels_on_two_clusters(self):
+        g = torch.Generator().manual_seed(0)
+        pts = torch.cat([torch.rand(20, 3, generator=g) * 0.1, torch.rand(20, 3, generator=g) * 0.1 + 5.0])
+        votes = torch.zeros(40, 3)
+        votes[:20, 0], votes[20:, 2] = 1.0, 1.0
+        votes[:20, 1] = votes[20:, 1] = 0.2
+        votes[7] = torch.tensor([0.4, 0.6, 0.0])  # one point of each cluster leans the wrong way
+        votes[31] = torch.tensor([0.0, 0.6, 0.4])
+        # without the pairwise term the cut is the per-point arg-max of the votes
+        assert graphcut_labels(pts, votes, k=6, lam=0.0).tolist() == votes.argmax(1).tolist()
+        # with it, the two dissenters follow their neighbours; the far-apart clusters keep their own labels
+        want = [0] * 20 + [2] * 20
+        assert graphcut_labels(pts, votes, k=6, lam=0.5).tolist() == want
+        # no votes: a uniform data term, -log(1/L) for every label
+        torch.testing.assert_close(data_term(torch.zeros(3, 4)), torch.full((3, 4), math.log(4.0), dtype=torch.float64))

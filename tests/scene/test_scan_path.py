@@ -19,8 +19,10 @@ def robot():
 
 @pytest.fixture(scope="module")
 def path(robot):
-    torch.set_num_threads(1)
-    return make_scan_path(load_scan_cfg(ROOT / "configs/scan/default.yaml"), robot)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)  # many small IK steps: one thread is faster on the shared CPU
+    yield make_scan_path(load_scan_cfg(ROOT / "configs/scan/default.yaml"), robot)
+    torch.set_num_threads(n)  # restored for the modules after this one
 
 
 def test_yaml_is_default():
