@@ -111,17 +111,23 @@ class TestCutSlabs:
                 assert (v.line[i, k].numpy() == exp).all()
             assert (h.height[i, :int(h.n[i])] == h.end[i, :int(h.n[i])] - h.start[i, :int(h.n[i])] + 1).all()
 
-    def test_stacked_rectangles_boundary(self):  # invariant 7 (regression, checked on an example)
-        m = rect(128, 128, (20, 60), (40, 80)) | rect(128, 128, (60, 100), (20, 100))
-        for K in (2, 5):
-            starts = [st for st, _, _ in as_list(cut_slabs(m, K))]
-            assert 60 in starts
+    def test_stacked_rectangles_boundary(self):  # invariant 7
+        # two blocks of identical rows (rows 20-49 narrow, 50-109 wide): the merge joins each block into one slab
+        # and cuts exactly at the boundary, whatever K allows; an equal split of rows 20-109 would cut at 65
+        m = rect(128, 128, (20, 50), (40, 80)) | rect(128, 128, (50, 110), (20, 100))
+        for K in (2, 3, 5):
+            for backend in ("numba", "python"):
+                assert as_list(cut_slabs(m, K, backend=backend)) == [(20, 49, 34), (50, 109, 79)], (K, backend)
 
-    def test_hole_starts_slab(self):  # invariant 8 (regression, checked on an example)
+    def test_hole_starts_slab(self):  # invariant 8
+        # a hole in rows 60-79 makes three blocks of identical rows: three slabs, cut at the hole's first and
+        # last row + 1 (an equal split into 5 would start at 20, 38, 56, 74, 92)
         m = rect(128, 128, (20, 110), (30, 100))
         m[60:80, 55:75] = False
-        starts = [st for st, _, _ in as_list(cut_slabs(m, 5))]
-        assert 60 in starts
+        for K in (3, 5):
+            for backend in ("numba", "python"):
+                want = [(20, 59, 39), (60, 79, 69), (80, 109, 94)]
+                assert as_list(cut_slabs(m, K, backend=backend)) == want, (K, backend)
 
     def test_shift_and_flip_invariance(self):  # invariant 9
         sil = blob_batch(4, 96, 96, seed=6)  # margin 6 px
