@@ -155,6 +155,15 @@ def test_run_scene(scene, path, segmenter):
     assert set(out.seconds) == {"scan", "fuse", "clusters", "bish"} and len(out.scan) == 3
     assert len(out.clusters) == len(out.segmentation.clusters) >= 1
     assert all(len(r.labels) == len(c) for r, c in zip(out.clusters, out.segmentation.clusters, strict=True))
+    # each scene object is one cluster, matched to it; the hammer is called a hammer at half the path (the cup,
+    # seen from few poses on this 80 x 60 camera, is not), and every label is one of the predicted category's
+    objects = {r.object_id: r for r in out.clusters}
+    assert sorted(objects) == sorted(o.object_id for o in scene.objects)
+    assert all(r.purity >= 0.9 for r in out.clusters)
+    assert objects[scene.objects[1].object_id].category == "hammer"
+    for r in out.clusters:
+        n_labels = len(segmenter.bank.label_names[r.category])
+        assert r.category in ("cup", "hammer") and 0 <= int(r.labels.min()) and int(r.labels.max()) < n_labels
 
 
 def _plane_map(n=30, z=0.0):
