@@ -47,8 +47,9 @@ def test_grasp_result(work, scan, capsys):
     code = main(["grasp", str(rec), "category=cup", "part=handle", f"out={out}", *_args(work)])
     captured = capsys.readouterr()
     result = json.loads((out / "result.json").read_text())
-    assert result["status"] in ("planned", "failed")
-    assert code == (0 if result["status"] == "planned" else 1)
+    # deterministic: on this 6-frame, 80 x 60 scan no cluster is called a cup, so the task fails at classification
+    # (exit 1, the cause in one line, the files still written); a planned grasp is tested in tests/task
+    assert (result["status"], result["cause"], code) == ("failed", "classification", 1)
     assert result["request"] == {"category": "cup", "part": "handle", "part_index": result["request"]["part_index"]}
     assert result["frames"] == 6 and len(result["clusters"]) >= 1
     assert {"read", "fuse", "clusters", "bank", "bish", "occupancy", "write", "total"} <= set(result["seconds"])
@@ -57,15 +58,8 @@ def test_grasp_result(work, scan, capsys):
     g = result["grasp"]
     derived = read_recording(out / "grasp.mcap").derived
     assert len(derived["parts"]) == len(result["clusters"])
-    if result["status"] == "planned":
-        assert result["cause"] is None and len(g["grasp_pose"]) == 4 and g["trajectory"]["waypoints"] >= 2
-        assert g["trajectory"]["tool_length_m"] > 0 and "grasp_planning" in result["seconds"]
-        assert derived["grasp"]["pose"].tolist() == g["grasp_pose"] and derived["grasp"]["boxes"] == 3
-        assert derived["grasp"]["trajectory"].shape == (g["trajectory"]["waypoints"], 6)
-        assert "planned" in captured.out
-    else:
-        assert result["cause"] in CAUSES and g["grasp_pose"] is None and "grasp" not in derived
-        assert captured.err.count("\n") == 1 and captured.err.startswith(f"bishtorch grasp: {result['cause']}: ")
+    assert result["cause"] in CAUSES and g["grasp_pose"] is None and "grasp" not in derived
+    assert captured.err.count("\n") == 1 and captured.err.startswith(f"bishtorch grasp: {result['cause']}: ")
 
 
 def _fails(capsys, argv, match: str) -> None:

@@ -207,7 +207,9 @@ def test_demo_scene_reproduced_from_recording(tmp_path, capsys):
     assert not list(out.glob(".*"))                                           # no temporary file left
     assert "scene: " in printed and "cluster0" in printed
     g = sc["grasp"]                                  # the task ran: planned, or a named failure, with its files
-    assert g["status"] in ("planned", "failed") and "grasp: the cup by its handle" in printed
+    # deterministic: at 80 x 60 from 6 poses the cup is not recognised, so the task fails at classification, named
+    # (the full-size demo plans the handle grasp: bishtorch demo)
+    assert (g["status"], g["cause"]) == ("failed", "classification") and "grasp: the cup by its handle" in printed
     for name in ("grasp.png", "grasp.mcap"):
         assert (out / name).stat().st_size > 0 and str(out / name) in summary["files"]
     derived = read_recording(out / "grasp.mcap").derived
