@@ -1,5 +1,7 @@
 """Pictures: label palette, image grids, side-by-side comparisons (uint8 RGB arrays, written with OpenCV)."""
 
+import io
+import sys
 from pathlib import Path
 
 import cv2
@@ -61,3 +63,22 @@ def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     if not ok:
         raise OSError(f"{path}: PNG encoding failed")
     return write_bytes(path, buf.tobytes())
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use: the core runs without it)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure_png(fig, dpi: int = 90, **savefig) -> bytes:
+    """A matplotlib figure as PNG bytes; a pyplot figure is closed (its memory freed)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, **savefig)
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close(fig)
+    return buf.getvalue()

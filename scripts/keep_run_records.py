@@ -15,10 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-from bishtorch.provenance import write_bytes  # noqa: E402
+from bishtorch.paths import REPO_ROOT as REPO
+from bishtorch.provenance import write_bytes
 
 #: what is kept, as globs relative to a run folder
 RECORDS = (

@@ -2,8 +2,7 @@
 names the argument or file, never as an exception from deep inside torch or numpy, and never silently.
 
 Families so far: surfel clouds (``SurfelCloud``), OFF meshes (``parse_off``), meshes without surface
-(``mesh_to_surfels``). Generated cases (hypothesis) plus hand-picked ones; the case count per family and class is
-printed by ``pytest -q tests/test_bad_input.py -s`` in the summary line of each test.
+(``mesh_to_surfels``). Generated cases (hypothesis, up to 40 examples per generated test) plus hand-picked ones.
 """
 
 import numpy as np

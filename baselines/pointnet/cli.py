@@ -250,8 +250,7 @@ def _pretrain_job(cfg: TrainRunCfg, task: str) -> None:
     """Worker process: the pre-training of one task."""
     torch.set_num_threads(1)
     dataset, _ = _load_data(cfg)
-    _pretrained(_worker_cfg(dataclasses.replace(cfg, trainer=dataclasses.replace(cfg.trainer, task=task))),
-                dataset, [task])
+    _pretrained(_worker_cfg(cfg), dataset, [task])
 
 
 def _fit_job(cfg: TrainRunCfg, r: int, k: int, task: str) -> None:
@@ -281,13 +280,9 @@ def _in_workers(fn, jobs: list[tuple], workers: int, desc: str, progress: bool) 
         bar.close()
 
 
-def _train_in_parallel(cfg: TrainRunCfg, dataset, tasks: list[str]) -> None:
-    """``workers > 1``: pre-train, then train every unfinished (fold, task) in worker processes, so that the
-    sequential pass of :func:`run` only reloads the finished checkpoints and tests them."""
-    prog = cfg.trainer.progress
-    if cfg.transfer.source != "none":
-        _in_workers(_pretrain_job, [(cfg, t) for t in tasks], cfg.workers, "pre-training", prog)
-    _, pre_names = _pretrained(cfg, dataset, tasks) if cfg.transfer.source != "none" else ({}, {})
+def _train_folds_in_parallel(cfg: TrainRunCfg, dataset, tasks: list[str], pre_names: dict) -> None:
+    """``workers > 1``: train every unfinished (fold, task) in worker processes, so that the sequential pass of
+    :func:`run` only reloads the finished checkpoints and tests them."""
     jobs = []
     for r in range(cfg.repetitions):
         for k, fold in enumerate(dataset.folds(cfg.folds, cfg.seed + r)):
@@ -295,7 +290,7 @@ def _train_in_parallel(cfg: TrainRunCfg, dataset, tasks: list[str]) -> None:
             if _done_fold(fdir, _fold_key(cfg, fold, tasks, pre_names)) is None:
                 jobs += [(cfg, r, k, t) for t in tasks]
     jobs.sort(key=lambda j: j[3] != "seg")  # the long segmenters first
-    _in_workers(_fit_job, jobs, cfg.workers, "folds", prog)
+    _in_workers(_fit_job, jobs, cfg.workers, "folds", cfg.trainer.progress)
 
 
 def run(cfg: TrainRunCfg) -> dict:
@@ -310,9 +305,11 @@ def run(cfg: TrainRunCfg) -> dict:
     tasks = _tasks(cfg)
     dataset, source = _load_data(cfg, progress=cfg.trainer.progress and rank == 0)
     space = source.space
-    if cfg.workers > 1:
-        _train_in_parallel(cfg, dataset, tasks)
+    if cfg.workers > 1 and cfg.transfer.source != "none":  # pre-train the tasks side by side, then reload them
+        _in_workers(_pretrain_job, [(cfg, t) for t in tasks], cfg.workers, "pre-training", cfg.trainer.progress)
     inits, pre_names = _pretrained(cfg, dataset, tasks)
+    if cfg.workers > 1:
+        _train_folds_in_parallel(cfg, dataset, tasks, pre_names)
 
     method = "PointNet-TL" if inits else "PointNet"
     head = {"format": 1, **_describe(cfg, dataset, method, pre_names), "config": to_dict(cfg)}
@@ -348,7 +345,6 @@ def run(cfg: TrainRunCfg) -> dict:
                 log.info("rep %d fold %d: already done", r, k)
             else:
                 preds, fits, seconds = {}, {}, {}
-                trainer_seed = _seed_of(cfg.trainer.seed, cfg.seed, r, k)
                 for t in tasks:
                     trainer = _fold_trainer(cfg, source, fold, r, k, t, inits, pre_names)
                     device = str(trainer.device)
@@ -370,7 +366,7 @@ def run(cfg: TrainRunCfg) -> dict:
                     "repetition": r,
                     "fold": k,
                     "fold_seed": fold_seed,
-                    "trainer_seed": trainer_seed,
+                    "trainer_seed": trainer.cfg.seed,  # the same for both tasks of the fold
                     "n_train": int(len(fold.train)),
                     "n_test": int(len(fold.test)),
                     "train": fits,
@@ -402,8 +398,9 @@ def run(cfg: TrainRunCfg) -> dict:
     results["device"] = device
     if rank == 0:
         _write_json(out / "results.json", results)
-        png = plot_run_curves(out, title=f"{method} on {cfg.data.name}: training loss and validation accuracy")
-        if png is not None and cfg.trainer.plot:
+        png = cfg.trainer.plot and plot_run_curves(
+            out, title=f"{method} on {cfg.data.name}: training loss and validation accuracy")
+        if png:
             write_bytes(out / "curves.png", png)
         write_summary(out)
         write_json(out / "run.json", {**head, "meta": metadata(device or "cpu"), "status": "complete",

@@ -2,21 +2,18 @@
 whole run (every fold and task in one figure, so that a reader sees where each plateaued)."""
 
 import csv
-import io
 import json
 from pathlib import Path
 
 from bishtorch.provenance import write_bytes
+from bishtorch.viz import figure_png, pyplot
 
 __all__ = ["plot_curves", "read_log", "plot_run_curves"]
 
 
 def plot_curves(rows: list, path: Path, title: str = "") -> None:
     """Loss and accuracy per epoch (train and validation) to a PNG, written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     ep = [r["epoch"] for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
@@ -30,10 +27,7 @@ def plot_curves(rows: list, path: Path, title: str = "") -> None:
         a.legend()
         a.grid(alpha=0.3)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.16, top=0.9, wspace=0.25)  # tight_layout costs ~1 s
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
-    plt.close(fig)
-    write_bytes(Path(path), buf.getvalue())
+    write_bytes(Path(path), figure_png(fig, dpi=80))
 
 
 def read_log(path: str | Path) -> list[dict]:
@@ -47,7 +41,10 @@ def read_log(path: str | Path) -> list[dict]:
 
 
 def _best_epoch(rows: list[dict]) -> int:
-    """The epoch the trainer selects: highest validation accuracy, then lowest validation loss."""
+    """The epoch the trainer selects: highest validation accuracy, then lowest validation loss, the earliest of
+    equals; the last epoch without a validation split."""
+    if all(r["val_acc"] != r["val_acc"] for r in rows):  # NaN: no validation split
+        return rows[-1]["epoch"]
     return max(rows, key=lambda r: (r["val_acc"], -r["val_loss"], -r["epoch"]))["epoch"]
 
 
@@ -58,10 +55,7 @@ def plot_run_curves(run_dir: str | Path, title: str = "") -> bytes | None:
     (left axis) and validation accuracy (right axis) per epoch, the selected (best-validation) epoch marked; a
     run that stopped early ends where it stopped.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
 
     run_dir = Path(run_dir)
@@ -99,7 +93,4 @@ def plot_run_curves(run_dir: str | Path, title: str = "") -> bytes | None:
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig)

@@ -424,9 +424,9 @@ class Trainer:
         if ck is not None:
             rows, step, start, best = list(ck["rows"]), ck["step"], ck["epoch"], tuple(ck["best"])
             log.info("resumed %s at epoch %d", self.ckpt_dir, start)
-        last = self.cfg.epochs if not self._stopped(start, best) else start
+        end = start if self._stopped(start, best) else self.cfg.epochs  # a run that stopped early stays stopped
         bar = tqdm(
-            range(start, self.cfg.epochs),
+            range(start, end),
             desc=f"pointnet-{self.task}",
             unit="ep",
             leave=False,
@@ -435,8 +435,6 @@ class Trainer:
             total=self.cfg.epochs,
         )
         for epoch in bar:
-            if epoch >= last:
-                break
             t0 = time.perf_counter()
             lr = lr_at(self.cfg, self.task, step * self.global_batch, self.samples_per_epoch)
             mom = bn_momentum_at(self.cfg, self.task, step * self.global_batch, self.samples_per_epoch)

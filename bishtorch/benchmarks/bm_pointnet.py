@@ -14,6 +14,8 @@ Run: ``python -m bishtorch.benchmarks.bm_pointnet`` (writes ``experiments/benchm
 
 import importlib.util
 import json
+import os
+import statistics
 import subprocess
 import tempfile
 import time
@@ -48,11 +50,13 @@ def model_at(rev: str):
                              capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
-    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
-        f.write(src)
-    spec = importlib.util.spec_from_file_location(f"pointnet_model_{rev}", f.name)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    with tempfile.TemporaryDirectory() as tmp:
+        file = os.path.join(tmp, "model.py")
+        with open(file, "w") as f:
+            f.write(src)
+        spec = importlib.util.spec_from_file_location(f"pointnet_model_{rev}", file)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
     return mod
 
 
@@ -138,14 +142,10 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
         before: commit whose model is timed as ``before`` (``None``: skip it).
         points: points per cloud (the paper's 2,048).
     """
-    import statistics
-
     if threads is not None:
         torch.set_num_threads(threads)
     old = model_at(before) if before else None
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
-    import os
-
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
                "load_avg_start": [round(x, 2) for x in os.getloadavg()],
                "before": before if old is not None else None, "runs": {}}

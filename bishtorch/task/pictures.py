@@ -1,7 +1,6 @@
 """Pictures of a segmented scene (``scene.png``) and of a planned grasp (``grasp.png``), matplotlib, written
 atomically."""
 
-import io
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +35,6 @@ def scene_colors(run_: SceneResult) -> np.ndarray:
     return col
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _points_shown(run_: SceneResult, max_background: int):
     """``(points [N, 3], colours [N, 3] in [0, 1], in-cluster mask [N], rows drawn)``: the cluster points and at
     most ``max_background`` others (seeded sample), background first."""
@@ -63,7 +53,7 @@ def scene_picture(path: Path, run_: SceneResult, segmenter: BishSegmenter, cam: 
                   title: str) -> Path:
     """``scene.png``: the map seen from the middle scan pose and from above, clusters coloured by predicted part
     and named with their predicted categories."""
-    plt = _pyplot()
+    plt = viz.pyplot()
     from matplotlib.patches import Patch
 
     P, col, in_cluster, show = _points_shown(run_, 20000)
@@ -120,10 +110,7 @@ def scene_picture(path: Path, run_: SceneResult, segmenter: BishSegmenter, cam: 
         ax1.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return write_bytes(path, buf.getvalue())
+    return write_bytes(path, viz.figure_png(fig))
 
 
 def _box_edges(B: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -138,7 +125,7 @@ def grasp_picture(path: Path, run_: SceneResult, res: TaskResult, hand: HandCfg,
                   title: str) -> Path:
     """``grasp.png``: the segmented scene from above (x-y) and from the side (x-z) with the chosen grasp's boxes,
     frame and tool path (when one was planned)."""
-    plt = _pyplot()
+    plt = viz.pyplot()
     P, col, in_cluster, show = _points_shown(run_, 15000)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5.4))
     boxes = grasp_boxes(res.grasp, hand) if res.grasp is not None else []
@@ -170,7 +157,4 @@ def grasp_picture(path: Path, run_: SceneResult, res: TaskResult, hand: HandCfg,
         ax.set_title(name)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return write_bytes(path, buf.getvalue())
+    return write_bytes(path, viz.figure_png(fig))

@@ -193,12 +193,7 @@ def test_modelnet40_needs_h5py(tmp_path, monkeypatch):
 def test_cli_tiny_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
     args = [
-        "trainer=tiny",
-        "model=tiny",
-        "repetitions=1",
-        "folds=2",
-        "data.categories=[cup,hammer]",
-        "data.per_category=3",
+        *_TINY_RUN[:6],  # tiny trainer and model, 2 folds of 6 procedural objects (plots on: curves are checked)
         "trainer.num_points=128",
         "trainer.eval_points=128",
         f"out_dir={out}",

@@ -1,18 +1,15 @@
 """The report's figures (matplotlib, PNG bytes): per-category accuracy, confusion, times, examples, completeness."""
 
-import io
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from bishtorch.eval.report.collect import Paper, Row, _num
-from bishtorch.viz import PALETTE
+from bishtorch.viz import PALETTE, figure_png
 
 
 def _png(fig: Figure) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
-    return buf.getvalue()
+    return figure_png(fig, bbox_inches="tight")
 
 
 
