@@ -2,7 +2,8 @@
 
 Collects experiment run folders (a folder holding run folders is searched recursively for ``run.json``),
 summarizes them and writes ``report.md``, ``report.html``, ``results.json`` and ``figures/`` beside the paper's
-Tables II and III (``experiments/paper_results.json``). Prints one line per written file.
+Tables II and III (``experiments/paper_results.json``). Prints one line per written file. ``--carry
+experiments/report/results.json`` keeps the rows of an earlier report whose run folders are gone (marked carried).
 """
 
 import argparse
@@ -14,8 +15,11 @@ from bishtorch.eval.summary import RunFormatError
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bishtorch report", description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", metavar="RUN_DIR_OR_GLOB",
+    parser.add_argument("runs", nargs="*", metavar="RUN_DIR_OR_GLOB",
                         help="run folders, globs, or folders searched recursively for run.json")
+    parser.add_argument("--carry", metavar="RESULTS_JSON",
+                        help="an earlier report's results.json: its rows that no given run replaces are kept, "
+                             "marked carried (for rows whose run folders are gone)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder (default experiments/report)")
     parser.add_argument("--title", default=DEFAULT_TITLE, help="report title")
     parser.add_argument("--paper", default=str(DEFAULT_PAPER), help="the paper's numbers (JSON)")
@@ -23,9 +27,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--examples-per-category", type=int, default=2,
                         help="segmented example pictures per category and row (0: none)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if not args.runs and not args.carry:
+        parser.error("give run folders, --carry RESULTS_JSON, or both")
     try:
         write_report(args.runs, args.out, paper_path=args.paper, title=args.title,
-                     examples_per_category=args.examples_per_category, trials=args.trials)
+                     examples_per_category=args.examples_per_category, trials=args.trials, carry=args.carry)
     except (FileNotFoundError, RunFormatError) as e:
         print(f"bishtorch report: {e}", file=sys.stderr)
         return 2

@@ -71,8 +71,17 @@ def test_report_files_and_tables(runs, tmp_path, capsys):
     assert "protocol, Table II: ours 2 repetition(s) x 2 folds; paper 4 folds, repetitions not stated" in md
     assert "Table II, BiSH-PA Pi2 (psb2 · fidelity · knn · released · as distributed): partial: 3/4 folds" in md
 
+    # the first screen: the headline table and picture before the folded run settings, then Table II
+    head = md.split("## At a glance", 1)[1].split("<details>", 1)[0]
+    assert "| Table II, psb2, BiSH-PA Pi1 (fidelity) | 75.00 | 71.42 | 78.75 | 90.38 | 2 x 2 | complete |" in head
+    assert "| Table III, psb2, PointNet | 75.00 | 72.33 |" in head and "figures/headline.png" in head
+    assert "procedural2" not in head and "Pi2" not in head        # no counterpart in the paper; not Pi1
+    assert md.index("<details><summary>Run settings") < md.index("## What was run") < md.index("</details>") \
+        < md.index("## Table II")
+
     page = (out / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 5 + 4 + 1  # examples are linked, not embedded
+    assert page.count("data:image/png;base64,") == 5 + 4 + 1 + 1  # + headline; examples are linked, not embedded
+    assert "<details><summary>Run settings" in page
     assert 'src="figures/examples/' in page and "<td>Pi1</td>" in page and "<code>bishtorch report</code>" in page
 
 
@@ -169,3 +178,39 @@ def test_report_completeness_beside_paper_fig11_when_given(tmp_path, capsys):
     assert "so no paper values are shown" not in md
     assert "Paper, Fig. 11 (test): test figure (successes)" in md and "| 25 % | on | 3.5 |" in md
     assert "; right: the paper's Fig. 11 (test)" in md
+
+
+def test_report_carries_rows_of_an_earlier_report(runs, tmp_path, capsys):
+    first = tmp_path / "first"
+    assert main(["report", str(runs), "--out", str(first), "--examples-per-category", "0"]) == 0
+    earlier = read_json(first / "results.json")
+    # the runs of Table II are gone; Table III's PointNet column is replaced by a run with another recipe
+    pointnet = make_run(tmp_path / "new", "pointnet_new", table="III", method="PointNet",
+                        params={"name": "200 epochs"}, folds={k: v for k, v in CLOUDS.items() if k[0] == 0})
+    (pointnet / "curves.png").write_bytes((first / "figures" / "headline.png").read_bytes())
+    out = tmp_path / "second"
+    assert main(["report", str(pointnet), "--carry", str(first / "results.json"), "--out", str(out)]) == 0
+    rows = read_json(out / "results.json")
+    carried = [r for r in rows if r.get("carried_from")]
+    assert len(rows) == 5 and len(carried) == 4                            # the old PointNet row left
+    assert {r["params"] if isinstance(r["params"], str) else r["params"]["name"] for r in rows
+            if r["method"] == "PointNet"} == {"200 epochs"}
+    for old in carried:                                                    # recorded numbers, unchanged
+        (same,) = [e for e in earlier if e["runs"] == old["runs"]]
+        assert {k: old[k] for k in same} == same
+    md = (out / "report.md").read_text()
+    assert "| Pi1 | 256 | 5/10 | 40 | BiSH-PA · psb2 · fidelity · knn · released · as distributed | 75.00 |" in md
+    assert "| complete (carried) |" in md and "carried row(s)" in md and "`abc123`" in md
+    assert "| repetitions x folds | 2 x 2 | 1 x 2 | – |" in md             # folds recorded by the first report
+    assert "figures/curves_pointnet-new.png" in md and (out / "figures" / "curves_pointnet-new.png").is_file()
+    assert not list((out / "figures").glob("per_category_*psb2-bish-pa-pi2*"))  # carried: no per-run detail
+    # carrying the output's own results.json works (read before it is rewritten), and bad files are named
+    assert main(["report", "--carry", str(out / "results.json"), "--out", str(out)]) == 0
+    assert len(read_json(out / "results.json")) == 5
+    bad = tmp_path / "bad.json"
+    write_json(bad, [{"table": "II"}])
+    assert main(["report", "--carry", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json: row 0: missing field(s) dataset" in err and not (tmp_path / "o").exists()
+    with pytest.raises(SystemExit):
+        main(["report", "--out", str(tmp_path / "o")])                    # neither runs nor --carry

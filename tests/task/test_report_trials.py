@@ -63,3 +63,6 @@ def test_report_has_the_trials_section(tmp_path):
     assert "| filter on | 1 | 2 | 3 | 4 |" in md and "| filter off | 0 | 1 | 2 | 3 |" in md
     assert "| Object cluster extraction | 0.50 ± 0.10 | 8.35 ± 1.34 |" in md       # ours beside Table IV
     assert {"trials_fig11.png", "trials_fig12.png"} <= {f.name for f in files}
+    head = md.split("## At a glance", 1)[1].split("<details>", 1)[0]             # the trials on the first screen
+    assert "| Grasping trials, 100 % scan, filter on (successes of 4) | 4 | 21 |" in head
+    assert "| Grasping trials, 100 % scan, filter off (successes of 4) | 3 | – |" in head

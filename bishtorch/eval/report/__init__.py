@@ -32,6 +32,7 @@ from bishtorch.eval.report.collect import (
     _params_label,
     _params_name,
     _rel,
+    carried_rows,
     find_runs,
     fmt_acc,
     fmt_diff,
@@ -44,10 +45,13 @@ from bishtorch.eval.report.sections import (
     _all_rows,
     _completeness,
     _header,
+    _headline,
     _is_main,
     _results_rows,
+    _settings,
     _table2,
     _table3,
+    _training_curves,
     _trials,
     _write_bytes,
 )
@@ -61,10 +65,13 @@ __all__ = ["DEFAULT_OUT", "DEFAULT_PAPER", "DEFAULT_TITLE", "EXAMPLES_NOTE", "SI
 def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_OUT,
                  paper_path: str | Path = DEFAULT_PAPER, title: str = DEFAULT_TITLE,
                  examples_per_category: int = 2, log: Callable[[str], None] | None = print,
-                 trials: str | Path | None = None) -> list[Path]:
+                 trials: str | Path | None = None, carry: str | Path | None = None) -> list[Path]:
     """Write the report of ``run_dirs`` (run folders, or folders / globs holding them) into ``out_dir``.
 
     ``trials``: a grasping-trials ``summary.json`` (:mod:`bishtorch.eval.trials`) for Fig. 11, Fig. 12 and Table IV.
+    ``carry``: an earlier report's ``results.json``; its rows that no run of ``run_dirs`` replaces are kept, marked
+    carried (:func:`~bishtorch.eval.report.collect.carried_rows`), so that a report can be rebuilt when some of
+    its run folders are gone.
 
     PNG files left in ``out_dir/figures`` by a previous report are removed first. Summaries are read from each
     run's ``summary.json`` or (re)computed and written there (:func:`bishtorch.eval.summary.load_run`).
@@ -79,9 +86,12 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     out_dir = Path(out_dir)
     paper = Paper(read_json(paper_path))
     runs = [load_run(d) for d in find_runs(run_dirs)]
-    if not runs:
-        raise FileNotFoundError("no run folder found")
     rows = group_runs(runs)
+    if carry is not None:           # read before anything is written: carrying the report's own results.json
+        rows += carried_rows(read_json(carry), rows, _rel(carry))
+    if not rows:
+        raise FileNotFoundError("no run folder found")
+    trials_summary = None if trials is None else read_json(trials)
     written: list[Path] = []
 
     def emit(path: Path) -> Path:
@@ -102,8 +112,12 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     doc = Doc()
     doc.h(1, title)
     _header(doc, rows, runs, paper)
+    _headline(doc, rows, paper, trials_summary, figure)
+    with doc.details("Run settings and differences from the paper's setting"):
+        _settings(doc, rows, runs, paper)
     _table2(doc, rows, paper)
     _table3(doc, rows, paper)
+    _training_curves(doc, rows, figure)
     _completeness(doc, rows, paper, figure)
     _all_rows(doc, results)
 
@@ -115,7 +129,7 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     doc.p("Rows: true category, columns: predicted; counts summed over repetitions.")
     doc.images([figure(f"figures/confusion_{r.slug}.png", fig_confusion(r),
                        f"Confusion, {r.label}")
-                for r in rows if _is_main(r) and r.stats["n_clouds"]])
+                for r in rows if _is_main(r) and r.stats["n_clouds"] and r.carried is None])
     doc.h(2, "Time per cloud")
     timed = [r for r in rows if r.table == "II" and r.stats["stage_means"]]
     timed = timed or [r for r in rows if r.stats["stage_means"]]

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bishtorch.eval.summary import RunFormatError
 from bishtorch.paths import REPO_ROOT
 
 DEFAULT_PAPER = REPO_ROOT / "experiments" / "paper_results.json"
@@ -109,6 +110,8 @@ class Row:
     variant: dict
     runs: list[dict] = field(default_factory=list)
     scan: dict = field(default_factory=dict)
+    #: a row of an earlier report's ``results.json`` whose run folders are no longer at hand (:func:`carried_rows`)
+    carried: dict | None = None
 
     @property
     def params_label(self) -> str:
@@ -139,7 +142,13 @@ class Row:
     @cached_property
     def stats(self) -> dict:
         """Pooled numbers: accuracies averaged over all repetitions of all runs, counts summed, time per cloud the
-        median of the runs' medians, stage means weighted by clouds."""
+        median of the runs' medians, stage means weighted by clouds (a carried row: the numbers it recorded)."""
+        if self.carried is not None:
+            c = self.carried
+            return {**{k: c.get(k) for k in ("cat_acc", "seg_acc", "cat_acc_std", "seg_acc_std", "time_per_cloud_s",
+                                             "n_clouds", "repetitions", "complete")},
+                    "stage_means": dict(c.get("time_stage_means_s") or {}), "stage_medians": {},
+                    "folds_done": None, "folds_expected": None, "failed_folds": 0, "folds": list(c.get("folds") or [])}
         per_rep = [r for s in self.summaries for r in s["per_rep"]]
         out = {}
         for m in ("cat_acc", "seg_acc"):
@@ -165,6 +174,7 @@ class Row:
         return out
 
     def per_category(self) -> dict[str, dict]:
+        """Per category: clouds, points and accuracies pooled over the runs (``{}`` for a carried row)."""
         pooled: dict[str, dict] = {}
         for s in self.summaries:
             for cat, v in s["per_category"].items():
@@ -186,9 +196,13 @@ class Row:
         return cats, m
 
     def devices(self) -> list[str]:
+        if self.carried is not None:
+            return str(self.carried.get("device") or "unknown").split("; ")
         return list(dict.fromkeys(str((r.get("meta") or {}).get("device_name", "unknown")) for r in self.runs))
 
     def status(self) -> str:
+        if self.carried is not None:
+            return f"{self.carried.get('status', '?')} (carried)"
         st = self.stats
         if st["complete"]:
             return "complete"
@@ -197,18 +211,52 @@ class Row:
 
 
 
+def _row_key(row: Row, with_params: bool = True) -> tuple:
+    return (row.table, row.dataset["name"], row.method,
+            json.dumps(row.params, sort_keys=True) if with_params else "",
+            *(str(row.variant[k]) for k in _VARIANT), json.dumps(row.scan, sort_keys=True))
+
+
+
 def group_runs(runs: list[dict]) -> list[Row]:
     """Group loaded runs (:func:`bishtorch.eval.summary.load_run`) into report rows, in a stable order."""
     rows: dict[tuple, Row] = {}
     for run in runs:
-        params = _params_name(run)
-        variant = {k: run.get(k) for k in _VARIANT}
-        scan = _scan_variant(run)
-        key = (run["table"], run["dataset"]["name"], run["method"], json.dumps(params, sort_keys=True),
-               *(str(variant[k]) for k in _VARIANT), json.dumps(scan, sort_keys=True))
-        rows.setdefault(key, Row(run["table"], run["dataset"], run["method"], params, variant,
-                                 scan=scan)).runs.append(run)
+        row = Row(run["table"], run["dataset"], run["method"], _params_name(run), {k: run.get(k) for k in _VARIANT},
+                  scan=_scan_variant(run))
+        rows.setdefault(_row_key(row), row).runs.append(run)
     return [rows[k] for k in sorted(rows)]
+
+
+
+_CARRIED_FIELDS = ("table", "dataset", "method", "params", *_VARIANT, "cat_acc", "seg_acc", "n_clouds",
+                   "repetitions", "complete", "status")
+
+
+
+def carried_rows(results: list[dict], rows: list[Row], source: str) -> list[Row]:
+    """Rows of an earlier report's ``results.json`` (``results``, read from ``source``) that ``rows`` do not
+    replace, as carried rows: their numbers as recorded there, no per-category or per-run detail.
+
+    A run row replaces a carried row of the same table, dataset, method, parameters and variant; in Table III
+    (one column per method) a run row with tested clouds also replaces one with other parameters (a new training
+    recipe replaces the old column once it has a finished fold).
+
+    Raises:
+        RunFormatError: a row lacks a field the report needs (the message names ``source``, the row and field).
+    """
+    have = {_row_key(r) for r in rows} | {_row_key(r, False) for r in rows if r.table == "III" and r.stats["n_clouds"]}
+    out = []
+    for i, res in enumerate(results):
+        missing = [k for k in _CARRIED_FIELDS if not isinstance(res, dict) or k not in res]
+        if missing:
+            raise RunFormatError(f"{source}: row {i}: missing field(s) {', '.join(missing)}")
+        row = Row(str(res["table"]), {"name": res["dataset"], "source": res.get("dataset_source")},
+                  str(res["method"]), res["params"], {k: res[k] for k in _VARIANT}, scan=dict(res.get("scan") or {}),
+                  carried={**res, "carried_from": res.get("carried_from") or source})
+        if _row_key(row) not in have and not (row.table == "III" and _row_key(row, False) in have):
+            out.append(row)
+    return out
 
 
 
@@ -277,6 +325,8 @@ def fmt_time(t) -> str:
 def completeness_stats(row: Row) -> dict:
     """A completeness row's pooled extras: objects not observed (summed), mean views kept and used (weighted by
     clouds), filter fallbacks (summed)."""
+    if row.carried is not None:
+        return dict(row.carried.get("completeness") or {})
     cs = [(s["completeness"], s["n_clouds"]) for s in row.summaries if isinstance(s.get("completeness"), dict)]
     out = {"not_observed": sum(c.get("not_observed") or 0 for c, _ in cs),
            "filter_fallbacks": sum(c.get("filter_fallbacks") or 0 for c, _ in cs)}
@@ -288,7 +338,7 @@ def completeness_stats(row: Row) -> dict:
 
 
 def _num_views(row: Row):
-    return (row.runs[0].get("params") or {}).get("num_views")
+    return (row.runs[0].get("params") or {}).get("num_views") if row.runs else (row.carried or {}).get("num_views")
 
 
 

@@ -3,6 +3,8 @@
 import base64
 import html
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 
@@ -37,6 +39,13 @@ class Doc:
         if images:
             self.blocks.append(("img", images))
 
+    @contextmanager
+    def details(self, summary: str) -> Iterator[None]:
+        """Blocks added inside are folded under ``summary`` (``<details>``, in the HTML and in the Markdown)."""
+        self.blocks.append(("details", summary))
+        yield
+        self.blocks.append(("/details",))
+
     def markdown(self) -> str:
         out = []
         for b in self.blocks:
@@ -52,6 +61,10 @@ class Doc:
                 out.append("\n".join([line(b[1]), line(["---"] * len(b[1])), *map(line, b[2])]))
             elif b[0] == "img":
                 out.append("\n\n".join(f"![{im.caption}]({im.rel})" for im in b[1]))
+            elif b[0] == "details":
+                out.append(f"<details><summary>{html.escape(b[1])}</summary>")
+            elif b[0] == "/details":
+                out.append("</details>")
         return "\n\n".join(out) + "\n"
 
     def html(self, title: str) -> str:
@@ -72,6 +85,10 @@ class Doc:
                     src = ("data:image/png;base64," + base64.b64encode(im.png).decode()) if im.embed else im.rel
                     body.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(im.caption)}">'
                                 f"<figcaption>{_inline(im.caption)}</figcaption></figure>")
+            elif b[0] == "details":
+                body.append(f"<details><summary>{_inline(b[1])}</summary>")
+            elif b[0] == "/details":
+                body.append("</details>")
         return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{html.escape(title)}</title>"
                 f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
 
@@ -81,7 +98,7 @@ _CSS = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 
         "table{border-collapse:collapse;margin:1em 0;font-size:90%}th,td{border:1px solid #bbb;padding:3px 8px;"
         "text-align:right}th{background:#eee}td:first-child,th:first-child{text-align:left}"
         "code{background:#f3f3f3;padding:0 3px}figure{display:inline-block;margin:0.5em}"
-        "img{max-width:100%}figcaption{font-size:85%;color:#555}")
+        "img{max-width:100%}figcaption{font-size:85%;color:#555}summary{cursor:pointer;font-weight:bold}")
 
 
 

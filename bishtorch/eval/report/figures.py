@@ -178,3 +178,25 @@ def fig_completeness(rows: list[Row], title: str, paper_fig: dict | None = None)
     fig.subplots_adjust(wspace=0.35)
     fig.suptitle(title, fontsize=9)
     return _png(fig)
+
+
+
+def fig_headline(items: list[tuple[str, float | None, float | None, float | None, float | None]]) -> bytes:
+    """Headline bars: per item ``(label, cat ours, cat paper, segm ours, segm paper)``, ours solid, the paper's
+    hatched, categorization left and segmentation right."""
+    fig = Figure(figsize=(max(6.0, 1.25 * len(items) + 2.0), 3.4))
+    axes = fig.subplots(1, 2, sharey=True)
+    x = np.arange(len(items))
+    for ax, (title, o, q) in zip(axes, (("categorization", 1, 2), ("segmentation", 3, 4)), strict=True):
+        ours = [it[o] if _num(it[o]) else 0.0 for it in items]
+        paper = [it[q] if _num(it[q]) else 0.0 for it in items]
+        ax.bar(x - 0.2, ours, 0.4, color=_colour(0), label="ours")
+        ax.bar(x + 0.2, paper, 0.4, color="0.75", hatch="//", label="paper")
+        for i, v in enumerate(ours):
+            if _num(items[i][o]):
+                ax.text(i - 0.2, v + 1, f"{v:.0f}", ha="center", fontsize=7)
+        ax.set_xticks(x, [it[0] for it in items], rotation=30, ha="right", fontsize=7)
+        ax.set_ylim(0, 110)
+        ax.set_title(f"{title} accuracy (%)", fontsize=9)
+    axes[0].legend(fontsize=7, loc="lower left")
+    return _png(fig)
