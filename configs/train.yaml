@@ -22,3 +22,4 @@ transfer:            # PointNet-TL; source=none -> plain PointNet
   epochs: 250              # pre-training epochs (TF ModelNet40 default)
   val_fraction: 0.05
   reinit: head             # head: copy the encoder only | none: copy every matching tensor
+  packed: null             # procedural | psb: a packed-clouds file of the source instead of its meshes

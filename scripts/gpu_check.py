@@ -20,6 +20,13 @@ Every step runs with ``open3d``, ``trimesh``, ``hydra``, ``omegaconf``, ``mcap``
 made unimportable (the stock image has none of them), so a dry run here fails where the GPU machine would.
 The procedural clouds are built with trimesh; ``prepare`` writes them to ``.cache/gpu_check/`` (ignored by git:
 pass it in the run's ``carry``); without the file, ``run`` builds them itself if trimesh is there.
+
+The paper's PointNet recipe (Table III: 500 epochs, 2,048 points, AMP, 1 x 4 folds; ``trainer=gpu_paper``) is a
+second call, ``pointnet`` (``scripts/gpu_pointnet.sh``): PointNet, then PointNet-TL pre-trained on the PSB's four
+other categories, each ``bishtorch train ... workers=8`` into ``OUT/<run>``. The labelled PSB does not travel
+(66 MB of meshes), so ``prepare --pointnet`` packs the clouds' points and labels (:mod:`bishtorch.data.packed`,
+about 25 MB) and copies Hydra, OmegaConf, antlr4 and PyYAML (pure Python) into ``.cache/gpu_check/site``, which
+the steps put on ``PYTHONPATH``; ``pointnet --dry-run`` runs the same two commands, tiny, on procedural clouds.
 """
 
 import argparse
@@ -54,6 +61,76 @@ def prepare(tiny: bool) -> Path:
     path.unlink(missing_ok=True)
     procedural_clouds(path, tiny)
     return path
+
+
+PURE_PYTHON = ("hydra", "omegaconf", "antlr4", "yaml")    # what ``bishtorch train`` needs beyond the stock image
+PACKED = {"psb15": CACHE / "psb15_clouds.npz", "psb4": CACHE / "psb4_clouds.npz",
+          "tiny": CACHE / "tiny_clouds.npz", "tiny_tl": CACHE / "tiny_tl_clouds.npz"}
+RUNS = ("psb15-pointnet-gpu", "psb15-pointnet-tl-gpu")
+
+
+def _pointnet_args(device: str, dry_run: bool) -> tuple[list[str], list[str]]:
+    """``bishtorch train`` overrides of PointNet and the extra ones of PointNet-TL (dry run: tiny, procedural)."""
+    if dry_run:
+        base = ["data=procedural", "data.categories=[cup,hammer]", "data.per_category=3",
+                f"data.packed={PACKED['tiny']}", "trainer=gpu_paper", "model=tiny", "folds=2", "workers=2",
+                "trainer.epochs=2", "trainer.num_points=64", "trainer.eval_points=64", "trainer.batch_size=4"]
+        tl = ["transfer.source=procedural", "transfer.categories=[jug]", "transfer.per_category=4",
+              "transfer.epochs=1", f"transfer.packed={PACKED['tiny_tl']}"]
+    else:
+        base = ["data=psb15", f"data.packed={PACKED['psb15']}", "trainer=gpu_paper", "workers=8"]
+        tl = ["transfer.source=psb", "transfer.categories=[Bearing,Bust,Mech,Vase]", "transfer.val_fraction=0.2",
+              f"transfer.packed={PACKED['psb4']}"]
+    return [*base, "repetitions=1", f"trainer.device={device}"], tl
+
+
+def prepare_pointnet(tiny: bool) -> list[Path]:
+    """Pack the clouds of the PointNet runs (the evaluated objects and the TL source; tiny: procedural) and copy
+    the pure-Python packages that ``bishtorch train`` needs into ``CACHE / "site"``."""
+    import dataclasses
+    import shutil
+
+    sys.path.insert(0, str(REPO))
+    from baselines.pointnet.config import TrainRunCfg
+    from baselines.pointnet.transfer import source_data
+    from bishtorch.cli.hydra_compose import compose
+    from bishtorch.config.convert import build
+    from bishtorch.data.dataset import ObjectDataset
+    from bishtorch.data.packed import pack_dataset
+
+    base, tl = _pointnet_args("cpu", tiny)
+    cfg = build(TrainRunCfg, compose("train", base + tl))
+    out = []
+    for data in (cfg.data, source_data(cfg.transfer, cfg.data, cfg.data.categories)):
+        ds = ObjectDataset.from_cfg(dataclasses.replace(data, packed=None), progress=True)
+        out.append(pack_dataset(ds, data.packed, data.identity()))
+    site = CACHE / "site"
+    shutil.rmtree(site, ignore_errors=True)
+    for name in PURE_PYTHON:
+        src = Path(__import__(name).__file__).parent
+        shutil.copytree(src, site / name, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+        out.append(site / name)
+    return out
+
+
+def pointnet(device: str, out: Path, dry_run: bool) -> int:
+    """PointNet and PointNet-TL, the paper's recipe (``trainer=gpu_paper``, 8 trainings at once), from the packed
+    clouds; each run's folder under ``out``, the step logs and ``pointnet_summary.json`` beside them."""
+    out.mkdir(parents=True, exist_ok=True)
+    steps: dict = {}
+    base, tl = _pointnet_args(device, dry_run)
+    with tempfile.TemporaryDirectory() as site:
+        blocked = tuple(m for m in BLOCKED if m not in ("hydra", "omegaconf"))   # served from CACHE / "site"
+        Path(site, "sitecustomize.py").write_text(SITE.format(blocked=blocked))
+        env = _env(out, Path(site))
+        env["PYTHONPATH"] = os.pathsep.join([str(CACHE / "site"), env["PYTHONPATH"]])
+        for name, extra in zip(RUNS, ([], tl), strict=True):
+            _step(name, [sys.executable, "-m", "bishtorch", "train", *base, *extra, f"out_dir={out / name}"], env,
+                  out, 600, steps)
+    log = {"device": device, "dry_run": dry_run, "steps": steps, "ok": all(s["rc"] == 0 for s in steps.values())}
+    (out / "pointnet_summary.json").write_text(json.dumps(log, indent=1))
+    print(json.dumps(log, indent=1))
+    return 0 if log["ok"] else 1
 
 
 def _env(out: Path, site: Path) -> dict:
@@ -173,6 +250,12 @@ def main(argv=None) -> int:
     sub = p.add_subparsers(dest="cmd", required=True)
     pp = sub.add_parser("prepare", help="build the procedural clouds (needs trimesh)")
     pp.add_argument("--tiny", action="store_true")
+    pp.add_argument("--pointnet", action="store_true",
+                    help="also pack the PointNet runs' clouds (needs the PSB unless --tiny) and copy Hydra")
+    pn = sub.add_parser("pointnet", help="the paper's PointNet recipe (PointNet, PointNet-TL) from the packed clouds")
+    pn.add_argument("--device", default="cuda")
+    pn.add_argument("--out", type=Path, default=Path(os.environ.get("OUT", "gpu_check_out")))
+    pn.add_argument("--dry-run", action="store_true", help="tiny procedural runs (CPU smoke run)")
     pr = sub.add_parser("run", help="tests and benchmarks")
     pr.add_argument("--device", default="cuda")
     pr.add_argument("--out", type=Path, default=Path(os.environ.get("OUT", "gpu_check_out")))
@@ -181,7 +264,11 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.cmd == "prepare":
         print(prepare(a.tiny))
+        if a.pointnet:
+            print(*prepare_pointnet(a.tiny), sep="\n")
         return 0
+    if a.cmd == "pointnet":
+        return pointnet(a.device, a.out, a.dry_run)
     return run(a.device, a.out, a.dry_run, a.budget_s)
 
 

@@ -129,7 +129,8 @@ def _fold_key(cfg: TrainRunCfg, fold, tasks, pre_names: dict) -> str:
             "trainer": key["cfg"],
             "model": key["model"],
             "tasks": tasks,
-            "transfer": dataclasses.asdict(cfg.transfer),
+            "transfer": {k: v for k, v in dataclasses.asdict(cfg.transfer).items()   # no packed file: the key
+                         if not (k == "packed" and v is None)},                     # of runs before it
             "pre": pre_names,
             "test": np.asarray(fold.test).tolist(),
             "train": np.asarray(fold.train).tolist(),

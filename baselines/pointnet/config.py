@@ -133,6 +133,8 @@ class TransferCfg:
         epochs: pre-training epochs (TF ModelNet40 default 250).
         val_fraction: share of the source held out for pre-training model selection.
         reinit: ``"head"`` (copy the encoder only) or ``"none"`` (copy every tensor whose shape matches).
+        packed: ``"procedural"`` or ``"psb"``: a packed-clouds file of the source to read instead of its meshes
+            (:mod:`bishtorch.data.packed`; where the PSB or trimesh cannot go).
     """
 
     source: Literal["none", "modelnet40", "procedural", "psb"] = "none"
@@ -144,6 +146,7 @@ class TransferCfg:
     epochs: int = 250
     val_fraction: float = 0.05
     reinit: Literal["head", "none"] = "head"
+    packed: str | None = None
 
 
 @dataclass

@@ -72,6 +72,27 @@ def load_modelnet40(path: str | Path, split: str = "train") -> tuple[np.ndarray,
     return points, labels, names
 
 
+def source_data(cfg: TransferCfg, data: DataCfg, evaluated_categories: list[str] | None = None) -> DataCfg:
+    """The data settings of a ``"procedural"`` or ``"psb"`` pre-training source (``cfg.packed``: its packed
+    clouds, if any).
+
+    Raises:
+        ValueError: ``"psb"`` without categories, or categories that overlap ``evaluated_categories``.
+    """
+    if cfg.source == "procedural":
+        return dataclasses.replace(data, source="procedural", categories=cfg.categories,
+                                   per_category=cfg.per_category, seed=data.seed + cfg.seed_offset, packed=cfg.packed)
+    if cfg.source == "psb":
+        if not cfg.categories:
+            raise ValueError("transfer.source=psb needs transfer.categories (disjoint from the evaluated ones)")
+        overlap = {c.lower() for c in cfg.categories} & {c.lower() for c in evaluated_categories or []}
+        if overlap:
+            raise ValueError(f"transfer.categories overlap the evaluated categories: {sorted(overlap)}")
+        return dataclasses.replace(data, source="psb", categories=list(cfg.categories),
+                                   psb_root=cfg.psb_root or data.psb_root, packed=cfg.packed)
+    raise ValueError(f"transfer.source {cfg.source!r} has no source set")
+
+
 def build_source(cfg: TransferCfg, data: DataCfg, evaluated_categories: list[str]):
     """The pre-training source as a cloud source with a ``name`` recorded in results."""
     if cfg.source == "modelnet40":
@@ -79,30 +100,13 @@ def build_source(cfg: TransferCfg, data: DataCfg, evaluated_categories: list[str
             raise ValueError("transfer.source=modelnet40 needs transfer.modelnet40_path")
         pts, lab, names = load_modelnet40(cfg.modelnet40_path)
         return ArrayCloudSource(pts, lab, names, name=f"modelnet40:{cfg.modelnet40_path}")
+    src = source_data(cfg, data, evaluated_categories)
+    ds = ObjectDataset.from_cfg(src)
+    cats = ",".join(ds.categories)
     if cfg.source == "procedural":
-        seed = data.seed + cfg.seed_offset
-        src_data = dataclasses.replace(
-            data, source="procedural", categories=cfg.categories, per_category=cfg.per_category, seed=seed
-        )
-        ds = ObjectDataset.from_cfg(src_data)
-        cats = ",".join(ds.categories)
-        return ObjectCloudSource(
-            ds, name=f"procedural:seed={seed},per_category={cfg.per_category},categories={cats}"
-        )
-    if cfg.source == "psb":
-        if not cfg.categories:
-            raise ValueError(
-                "transfer.source=psb needs transfer.categories (disjoint from the evaluated ones)"
-            )
-        overlap = {c.lower() for c in cfg.categories} & {c.lower() for c in evaluated_categories}
-        if overlap:
-            raise ValueError(f"transfer.categories overlap the evaluated categories: {sorted(overlap)}")
-        src_data = dataclasses.replace(
-            data, source="psb", categories=list(cfg.categories), psb_root=cfg.psb_root or data.psb_root
-        )
-        ds = ObjectDataset.from_cfg(src_data)
-        return ObjectCloudSource(ds, name=f"psb:categories={','.join(ds.categories)}")
-    raise ValueError(f"transfer.source {cfg.source!r} has no source set")
+        return ObjectCloudSource(ds, name=f"procedural:seed={src.seed},per_category={cfg.per_category},"
+                                          f"categories={cats}")
+    return ObjectCloudSource(ds, name=f"psb:categories={cats}")
 
 
 def pretrain(

@@ -4,7 +4,7 @@ One :class:`ObjectDataset` holds the meshes and (lazily, cached on disk) their s
 indices into it, so every method that trains or matches on a fold sees the very same objects.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Literal, NamedTuple
 
@@ -38,6 +38,9 @@ class DataCfg:
             axes, :mod:`bishtorch.data.orient`; uses the points only).
         rd_root: folder of the simulated RD-like dataset (``source="rd_sim"``).
         rd_fraction: its scan completeness level (0.25, 0.5, 0.75 or 1.0 as built).
+        packed: a :func:`bishtorch.data.packed.pack_dataset` file to read these objects' points and labels from
+            instead of the meshes (where the meshes cannot travel; normals and radii are not in it, so for
+            PointNet only); it must have been packed from the same settings.
     """
 
     name: str = "procedural"
@@ -53,6 +56,13 @@ class DataCfg:
     orientation: Literal["as_distributed", "pca"] = "as_distributed"
     rd_root: str | None = None
     rd_fraction: float = 1.0
+    packed: str | None = None
+
+    def identity(self) -> dict:
+        """The settings that decide which clouds this is (recorded in a packed file, compared on reading)."""
+        keep = ("name", "source", "categories", "per_category", "seed", "surfels", "orientation", "rd_fraction")
+        return {k: (asdict(v) if is_dataclass(v) else v)
+                for k, v in ((k, getattr(self, k)) for k in keep)}
 
 
 class Fold(NamedTuple):
@@ -134,6 +144,12 @@ class ObjectDataset:
 
     @classmethod
     def from_cfg(cls, cfg: DataCfg, progress: bool = False) -> "ObjectDataset":
+        if cfg.packed is not None:
+            from bishtorch.data.packed import PackedDataset
+
+            packed = PackedDataset(cfg.packed)
+            packed.check(cfg.identity())
+            return packed
         if cfg.source == "rd_sim":
             from bishtorch.data.rd_sim import RDSimDataset
 

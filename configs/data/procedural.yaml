@@ -12,4 +12,5 @@ surfels:
   radius_rule: knn        # released code's rule: max(5 mm, half the largest tangential 5-NN distance)
   point_radius_m: 0.005
 cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache
+packed: null             # a packed-clouds file instead of the meshes (points + labels: PointNet only; bishtorch.data.packed)
 orientation: as_distributed   # as_distributed (paper) | pca (principal axes, points only; an extra row)

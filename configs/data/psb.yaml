@@ -10,4 +10,5 @@ surfels:
   radius_m: 0.01
   radius_rule: fixed
 cache_dir: null          # surfel cache; null = $BISHTORCH_CACHE or <repo>/.cache
+packed: null             # a packed-clouds file instead of the meshes (points + labels: PointNet only; bishtorch.data.packed)
 orientation: as_distributed   # as_distributed (paper) | pca (principal axes, points only; an extra row)

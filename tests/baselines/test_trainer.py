@@ -333,11 +333,19 @@ def test_workers_give_the_same_run_as_one_process(tmp_path):
 
 def test_gpu_recipe_runs_tiny_on_cpu(tmp_path):
     """``trainer=gpu_paper workers=8`` (the paper's recipe on one GPU) at a tiny size on the CPU: the same
-    code path (worker processes, checkpoint_every, AMP ignored off CUDA) and the run-folder format."""
+    code path (worker processes, checkpoint_every, AMP ignored off CUDA, the clouds read from a packed file as
+    on the GPU machine) and the run-folder format."""
+    from bishtorch.cli.hydra_compose import compose
+    from bishtorch.config.convert import build
+    from bishtorch.data.dataset import DataCfg, ObjectDataset
+    from bishtorch.data.packed import pack_dataset
+
     out = tmp_path / "gpu"
     args = ["trainer=gpu_paper", *_TINY_RUN[1:], "trainer.device=cpu", "trainer.epochs=3", "trainer.batch_size=4",
             "workers=4", f"out_dir={out}"]
-    assert cli.main(args) == 0
+    data = build(DataCfg, compose("train", args)["data"])
+    packed = pack_dataset(ObjectDataset.from_cfg(data), tmp_path / "clouds.npz", data.identity())
+    assert cli.main([*args, f"data.packed={packed}"]) == 0
     res = json.loads((out / "results.json").read_text())
     tr = res["config"]["trainer"]
     assert (tr["amp"], tr["epochs"], tr["checkpoint_every"], tr["plot_every"]) == (True, 3, 50, 0)  # gpu_paper
