@@ -20,10 +20,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from bishtorch.errors import InputError, InputTypeError
+from bishtorch.errors import ConfigError, InputError, InputTypeError
 
 __all__ = ["as_tensor", "check_shape", "check_floating", "check_integer", "check_finite", "check_same_device",
-           "check_range"]
+           "check_range", "check_setting", "check_choice", "check_at_least", "check_positive"]
 
 
 def _fmt(shape: Sequence, dims: dict) -> str:
@@ -98,3 +98,33 @@ def check_same_device(names_and_tensors: dict[str, Tensor]) -> None:
     if len(set(devices.values())) > 1:
         found = ", ".join(f"{n} on {d}" for n, d in devices.items())
         raise InputError(f"tensors must be on one device, found {found}")
+
+
+def check_setting(key: str, value, ok: bool, expected: str) -> None:
+    """A settings dataclass's field ``key`` (in its ``__post_init__``): :class:`ConfigError` naming the key, the
+    expected and the found unless ``ok``. :func:`bishtorch.config.convert.build` prefixes the key path."""
+    if not ok:
+        detail = f"expected {expected}, got {value!r}"
+        raise ConfigError(f"{key}: {detail}", key=key, detail=detail)
+
+
+def check_choice(key: str, value, choices: Sequence) -> None:
+    """``value`` one of ``choices`` (:func:`check_setting`)."""
+    check_setting(key, value, value in tuple(choices), f"one of {list(choices)}")
+
+
+def check_at_least(cfg, low, *keys: str) -> None:
+    """Each field ``keys`` of ``cfg`` an integer (``low`` an int) or number >= ``low``; ``None`` allowed."""
+    for k in keys:
+        v = getattr(cfg, k)
+        if v is not None:
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and v >= low
+            check_setting(k, v, ok, f"a number >= {low}")
+
+
+def check_positive(cfg, *keys: str) -> None:
+    """Each field ``keys`` of ``cfg`` a number > 0 (``None`` allowed)."""
+    for k in keys:
+        v = getattr(cfg, k)
+        if v is not None:
+            check_setting(k, v, isinstance(v, int | float) and not isinstance(v, bool) and v > 0, "a number > 0")

@@ -1,17 +1,29 @@
 """Device selection at the entry points (library code takes the device of its inputs)."""
 
+import re
+
 import torch
 
+from bishtorch.checks import check_setting
 from bishtorch.threads import set_cpu_threads  # noqa: F401  (re-export: the thread policy lives there)
+
+DEVICE_NAMES = "cpu, cuda, cuda:N or auto"
+
+
+def check_device_name(name: str, key: str = "device") -> None:
+    """``name`` one of :data:`DEVICE_NAMES` (a :class:`~bishtorch.errors.ConfigError` naming ``key`` otherwise)."""
+    ok = isinstance(name, str) and re.fullmatch(r"cpu|auto|cuda(:\d+)?", name) is not None
+    check_setting(key, name, ok, DEVICE_NAMES)
 
 
 def resolve_device(name: str) -> torch.device:
     """``"auto"`` -> CUDA when available, else CPU; ``"cuda"`` without CUDA is an error, not a silent fallback."""
+    check_device_name(name)
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     dev = torch.device(name)
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError(f"device={name!r} requested but CUDA is not available (use device=cpu or device=auto)")
+        check_setting("device", name, False, "a device of this machine: CUDA is not available (use cpu or auto)")
     return dev
 
 

@@ -5,7 +5,7 @@ against the standard exceptions keeps working. The command line turns any of the
 exit code 2 (a traceback only with ``--debug`` or ``HYDRA_FULL_ERROR=1``).
 """
 
-__all__ = ["BishtorchError", "InputError", "InputTypeError", "FileFormatError"]
+__all__ = ["BishtorchError", "InputError", "InputTypeError", "FileFormatError", "ChecksumError", "ConfigError"]
 
 
 class BishtorchError(Exception):
@@ -23,3 +23,18 @@ class InputTypeError(BishtorchError, TypeError):
 class FileFormatError(InputError):
     """A file cannot be read faithfully (truncated, inconsistent header, non-finite data, ...); the message
     names the file and what is wrong."""
+
+
+class ChecksumError(FileFormatError):
+    """A saved file's payload does not match the checksum (or schema version) written with it: torn, edited or
+    written by another version; the message names the file and what to do (rebuild or delete it)."""
+
+
+class ConfigError(InputError):
+    """A setting does not fit its settings dataclass (unknown key, wrong type, out of range); the message names
+    the key path. ``key`` / ``detail``: the key (relative to the dataclass that raised it) and the rest of the
+    message, so that :func:`bishtorch.config.convert.build` can prefix the path of the enclosing settings."""
+
+    def __init__(self, message: str, key: str | None = None, detail: str | None = None):
+        super().__init__(message)
+        self.key, self.detail = key, detail

@@ -1,8 +1,13 @@
-"""Where a result came from: commit, package versions, device; and atomic JSON files.
+"""Where a result came from: commit, package versions, device; atomic files, and sealed ones.
 
-Every result file the project writes (benchmarks, experiment runs, reports) carries :func:`metadata`.
+Every result file the project writes (benchmarks, experiment runs, reports) carries :func:`metadata`. Saved data
+that is read back (banks, run folders' fold files) is *sealed*: it carries its schema version and the sha256 of
+its payload, checked when read (:func:`write_sealed` / :func:`read_sealed` for binary files, ``seal=`` of
+:func:`write_json` / :func:`read_json` for JSON), so that a torn or altered file is a named
+:class:`~bishtorch.errors.ChecksumError`, never data that differs from what was written.
 """
 
+import hashlib
 import json
 import os
 import platform
@@ -16,7 +21,10 @@ from pathlib import Path
 
 import torch
 
+from bishtorch.errors import ChecksumError, FileFormatError
 from bishtorch.paths import REPO_ROOT
+
+SEAL_MAGIC = b"BISHTORCH-SEALED\n"
 
 _PACKAGES = ("numpy", "scipy", "open3d", "opencv-python-headless", "scikit-learn", "hydra-core", "PyMaxflow")
 
@@ -100,15 +108,78 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
     return Path(path)
 
 
-def write_json(path: str | Path, obj, indent: int | None = 1) -> Path:
-    """Write ``obj`` as JSON atomically."""
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def write_sealed(path: str | Path, payload: bytes, kind: str, schema: int) -> Path:
+    """Write ``payload`` atomically behind a one-line JSON header (``kind``, ``schema``, size, sha256)."""
+    head = json.dumps({"kind": kind, "schema": schema, "size": len(payload), "sha256": _sha256(payload)})
+    return write_bytes(path, SEAL_MAGIC + head.encode() + b"\n" + payload)
+
+
+def read_sealed(path: str | Path, kind: str, schema: int, error: type[ChecksumError] = ChecksumError) -> bytes | None:
+    """The payload of a file of :func:`write_sealed`, checked against its header; ``None`` for a file written
+    before files were sealed (no header: the caller reads it the old way).
+
+    Raises:
+        ChecksumError (or ``error``): another kind or schema version, a damaged header, a payload of another
+            size or checksum; the message names the file and says to rebuild it.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    if not data.startswith(SEAL_MAGIC):
+        return None
+    line, _, payload = data[len(SEAL_MAGIC):].partition(b"\n")
+    try:
+        head = json.loads(line)
+        found = (head["kind"], head["schema"], head["size"], head["sha256"])
+    except (ValueError, KeyError, TypeError):
+        raise error(f"{path}: damaged header of a sealed {kind} file: delete it to rebuild") from None
+    if found[0] != kind or found[1] != schema:
+        raise error(f"{path}: a {found[0]} file of schema {found[1]}, expected a {kind} of schema {schema}: "
+                    "rebuild it")
+    if found[2] != len(payload) or found[3] != _sha256(payload):
+        raise error(f"{path}: the {kind}'s payload ({len(payload)} bytes) does not match its checksum "
+                    f"({found[2]} bytes written): a torn or altered file, delete it to rebuild")
+    return payload
+
+
+SEAL_KEY = "_seal"
+
+
+def _json_digest(obj) -> str:
+    return _sha256(json.dumps(obj, sort_keys=True, allow_nan=True).encode())
+
+
+def write_json(path: str | Path, obj, indent: int | None = 1, seal: int | None = None) -> Path:
+    """Write ``obj`` as JSON atomically; ``seal``: a schema version, written with the sha256 of ``obj`` under
+    ``"_seal"`` (``obj`` a dict), which :func:`read_json` checks."""
+    if seal is not None:
+        digest = _json_digest(json.loads(json.dumps(obj, allow_nan=True)))   # as it will be read back
+        obj = {**obj, SEAL_KEY: {"schema": seal, "sha256": digest}}
     return write_bytes(path, json.dumps(obj, indent=indent, allow_nan=True).encode())
 
 
-def read_json(path: str | Path):
-    """Read a JSON file; errors name the file."""
+def read_json(path: str | Path, seal: int | None = None):
+    """Read a JSON file; errors name the file (:class:`~bishtorch.errors.FileFormatError`). A sealed file
+    (:func:`write_json` with ``seal``) is checked and returned without its seal; ``seal``: the schema version
+    it must have (an unsealed file then passes, as written before files were sealed).
+
+    Raises:
+        FileFormatError: not valid JSON (a torn file, for instance).
+        ChecksumError: a seal that does not match the content, or of another schema version.
+    """
     path = Path(path)
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e})") from None
+        obj = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise FileFormatError(f"{path}: not valid JSON ({e})") from None
+    if not (isinstance(obj, dict) and SEAL_KEY in obj):
+        return obj
+    s = obj.pop(SEAL_KEY)
+    if not isinstance(s, dict) or s.get("sha256") != _json_digest(obj):
+        raise ChecksumError(f"{path}: the content does not match its checksum (a torn or altered file)")
+    if seal is not None and s.get("schema") != seal:
+        raise ChecksumError(f"{path}: schema {s.get('schema')}, this version reads schema {seal}")
+    return obj

@@ -34,6 +34,27 @@ from bishtorch.checks import (
     check_same_device,
     check_shape,
 )
+from bishtorch.errors import InputError, InputTypeError
+
+
+def check_clouds(name: str, clouds, labels: bool = True, min_points: int = 1) -> "list[SurfelCloud]":
+    """``clouds`` (one :class:`SurfelCloud` or a non-empty sequence of them) as a list, each validated
+    (:meth:`SurfelCloud.validate`, ``labels`` included or not) with at least ``min_points`` points, all on one
+    device; an :mod:`bishtorch.errors` error naming ``name`` and the cloud otherwise."""
+    one = isinstance(clouds, SurfelCloud)
+    if not one and not isinstance(clouds, list | tuple):
+        raise InputTypeError(f"{name}: expected a SurfelCloud or a list of them, got {type(clouds).__name__}")
+    clouds = [clouds] if one else list(clouds)
+    if not clouds:
+        raise InputError(f"{name}: expected at least one cloud, got an empty list")
+    for i, c in enumerate(clouds):
+        if not isinstance(c, SurfelCloud):
+            raise InputTypeError(f"{name}[{i}]: expected a SurfelCloud, got {type(c).__name__}")
+        c.validate(labels)
+        if len(c) < min_points:
+            raise InputError(f"{name}[{i}] ({c.name}): expected at least {min_points} points, got {len(c)}")
+    check_same_device({f"{name}[{i}]": c.points for i, c in enumerate(clouds)})
+    return clouds
 
 
 @dataclass
@@ -85,23 +106,32 @@ class SurfelCloud:
         and lists are converted (float32 / int64); anything wrong is an :mod:`bishtorch.errors` error naming the
         field, the expected and the found."""
         what = f"SurfelCloud {self.name!r}"
-        self.points = as_tensor(f"{what}.points", self.points, torch.float32)
-        self.normals = as_tensor(f"{what}.normals", self.normals, torch.float32)
-        self.radii = as_tensor(f"{what}.radii", self.radii, torch.float32)
-        self.labels = as_tensor(f"{what}.labels", self.labels, torch.int64)
+        for n in ("points", "normals", "radii", "labels"):
+            dtype = torch.int64 if n == "labels" else torch.float32
+            setattr(self, n, as_tensor(f"{what}.{n}", getattr(self, n), dtype))
+        self.label_names = tuple(self.label_names)
+        self.validate()
+
+    def validate(self, labels: bool = True) -> None:
+        """The checks of construction again (a field may have been replaced since); ``labels=False`` leaves the
+        labels out (a test cloud's labels are not needed to predict them)."""
+        what = f"SurfelCloud {self.name!r}"
+        fields = ("points", "normals", "radii", "labels") if labels else ("points", "normals", "radii")
+        for n in fields:
+            if not isinstance(getattr(self, n), Tensor):
+                raise InputTypeError(f"{what}.{n}: expected a torch.Tensor, got {type(getattr(self, n)).__name__}")
         dims: dict = {}
-        check_shape(f"{what}.points", self.points, ("N", 3), dims)
-        check_shape(f"{what}.normals", self.normals, ("N", 3), dims)
-        check_shape(f"{what}.radii", self.radii, ("N",), dims)
-        check_shape(f"{what}.labels", self.labels, ("N",), dims)
+        for n in fields:
+            check_shape(f"{what}.{n}", getattr(self, n), ("N", 3) if n in ("points", "normals") else ("N",), dims)
         for n in ("points", "normals", "radii"):
             check_floating(f"{what}.{n}", getattr(self, n))
             check_finite(f"{what}.{n}", getattr(self, n))
-        check_integer(f"{what}.labels", self.labels)
-        check_same_device({n: getattr(self, n) for n in ("points", "normals", "radii", "labels")})
+        check_same_device({n: getattr(self, n) for n in fields})
         check_range(f"{what}.radii", self.radii, low=0.0)
-        self.label_names = tuple(self.label_names)
-        check_range(f"{what}.labels", self.labels, low=-1, high=len(self.label_names) - 1 if self.label_names else None)
+        if labels:
+            check_integer(f"{what}.labels", self.labels)
+            high = len(self.label_names) - 1 if self.label_names else None
+            check_range(f"{what}.labels", self.labels, low=-1, high=high)
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -132,9 +162,10 @@ class CloudBatch(NamedTuple):
     lengths: Tensor
 
     @staticmethod
-    def from_clouds(clouds: "list[SurfelCloud]") -> "CloudBatch":
-        if not clouds:
-            raise ValueError("CloudBatch.from_clouds: empty list of clouds")
+    def from_clouds(clouds: "list[SurfelCloud]", labels: bool = True) -> "CloudBatch":
+        """Pad and stack ``clouds`` (validated: :func:`check_clouds`); ``labels=False``: their labels are neither
+        checked nor copied (all ``-1``)."""
+        clouds = check_clouds("CloudBatch.from_clouds: clouds", clouds, labels=labels)
         B, N = len(clouds), max(len(c) for c in clouds)
         ref = clouds[0].points
         pts = ref.new_zeros(B, N, 3)
@@ -143,7 +174,9 @@ class CloudBatch(NamedTuple):
         lab = torch.full((B, N), -1, dtype=torch.long, device=ref.device)
         for i, c in enumerate(clouds):
             n = len(c)
-            pts[i, :n], nrm[i, :n], rad[i, :n], lab[i, :n] = c.points, c.normals, c.radii, c.labels
+            pts[i, :n], nrm[i, :n], rad[i, :n] = c.points, c.normals, c.radii
+            if labels:
+                lab[i, :n] = c.labels
         lengths = torch.tensor([len(c) for c in clouds], dtype=torch.long, device=ref.device)
         return CloudBatch(pts, nrm, rad, lab, lengths)
 

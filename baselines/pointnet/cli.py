@@ -423,8 +423,9 @@ def _init_distributed() -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     """``bishtorch train [key=value ...]``; returns the exit status."""
+    from bishtorch.cli.common import debug, fail, is_input_error
     from bishtorch.cli.hydra_compose import compose
-    from bishtorch.config.convert import ConfigError, build
+    from bishtorch.config.convert import build
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("-h", "--help"):
@@ -437,9 +438,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     try:
         cfg = build(TrainRunCfg, compose("train", argv))
-    except ConfigError as e:
-        print(f"bishtorch train: {e}", file=sys.stderr)
-        return 2
+    except Exception as e:  # noqa: BLE001 - a bad override or setting: one line, exit code 2
+        if debug() or not is_input_error(e):
+            raise
+        return fail("bishtorch train", e)
     started = _init_distributed()
     rank = dist.get_rank() if dist.is_initialized() else 0
     try:

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from baselines.pointnet.model import PointNetCfg
+from bishtorch.checks import check_at_least, check_positive, check_setting
 from bishtorch.data.dataset import DataCfg
+from bishtorch.device import check_device_name
 
 __all__ = ["TrainCfg", "TransferCfg", "TrainRunCfg", "RESULT_NEUTRAL", "TRAJECTORY_NEUTRAL", "settings_key"]
 
@@ -88,6 +90,14 @@ class TrainCfg:
     sync_bn: bool = True
     patience: int | None = None
     checkpoint_every: int = 1
+
+    def __post_init__(self):
+        check_at_least(self, 1, "epochs", "batch_size", "num_points", "eval_batch_size", "eval_points",
+                       "checkpoint_every", "patience")
+        check_at_least(self, 0, "num_workers", "plot_every", "lr_min", "weight_decay")
+        check_positive(self, "lr", "lr_decay_epochs", "lr_decay_rate", "lr_decay_step_samples")
+        check_setting("val_fraction", self.val_fraction, 0 <= self.val_fraction < 1, "a number in [0, 1)")
+        check_device_name(self.device)
 
 
 #: Settings that change neither how a model trains nor its test results (only speed, files, display).
@@ -175,5 +185,5 @@ class TrainRunCfg:
     workers: int = 1
 
     def __post_init__(self):
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        check_at_least(self, 1, "workers", "repetitions")
+        check_at_least(self, 2, "folds")

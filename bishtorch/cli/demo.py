@@ -96,4 +96,4 @@ def show(summary: dict) -> int:
 
 def main(argv: list[str]) -> int:
     return run_command("bishtorch demo", argv, USAGE, "demo", checked_settings, lambda c: run(*c), show,
-                       errors=input_errors(), one_line=False)
+                       errors=input_errors())

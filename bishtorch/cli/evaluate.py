@@ -9,9 +9,12 @@ resumes it. ``run.json`` records the resolved config, commit, versions, device a
 import sys
 from pathlib import Path
 
-from bishtorch.cli.hydra_compose import CONFIG_DIR
+from bishtorch.cli.common import debug, fail, is_input_error
+from bishtorch.cli.hydra_compose import CONFIG_DIR, compose
 from bishtorch.cli.settings import EvalCfg
-from bishtorch.config.convert import ConfigError, build
+from bishtorch.config.convert import build
+
+PROG = "bishtorch evaluate"
 
 USAGE = """usage: bishtorch evaluate [key=value ...] [-m]
   bishtorch evaluate                                   PSB 15 categories, Pi1, fidelity, 4-fold CV
@@ -31,10 +34,31 @@ def _print_summary(cfg: EvalCfg, run_dir: Path, summary: dict) -> None:
           f"{'' if summary['complete'] else ' (PARTIAL)'} -> {run_dir}")
 
 
+def preflight(argv: list[str]) -> None:
+    """Compose and convert the settings of the first job (the first value of each sweep) before Hydra starts, so
+    that an unknown key or group option or a value out of range fails before any run folder is made. Skipped when
+    Hydra options other than ``-m`` are given (``--cfg``, ``--config-name``, ...: Hydra's own business)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if any(a.startswith("-") and a not in ("-m", "--multirun") for a in argv):
+        return
+    first = []
+    for o in OverridesParser.create().parse_overrides([a for a in argv if not a.startswith("-")]):
+        value = next(iter(o.sweep_string_iterator()), None) if o.is_sweep_override() else None
+        first.append(o.input_line if value is None else f"{o.get_key_element()}={value}")
+    build(EvalCfg, compose("evaluate", first))
+
+
 def main(argv: list[str]) -> int:
     if argv and argv[0] in ("-h", "--usage"):
         print(USAGE)
         return 0
+    try:
+        preflight(argv)
+    except Exception as e:  # noqa: BLE001 - a bad override or setting: one line, nothing written
+        if debug() or not is_input_error(e):
+            raise
+        return fail(PROG, e)
     import hydra
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf
@@ -44,22 +68,19 @@ def main(argv: list[str]) -> int:
     @hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
     def app(dcfg) -> float:
         config = OmegaConf.to_container(dcfg, resolve=True)
-        try:
-            cfg = build(EvalCfg, config)
-        except ConfigError as e:
-            print(f"bishtorch evaluate: {e}", file=sys.stderr)
-            raise SystemExit(2) from None
         run_dir = Path(HydraConfig.get().runtime.output_dir)
         try:
+            cfg = build(EvalCfg, config)
             summary = run_evaluation(cfg, config, run_dir)
-        except ConfigError as e:
-            print(f"bishtorch evaluate: {e}", file=sys.stderr)
-            raise SystemExit(2) from None
+        except Exception as e:  # noqa: BLE001 - a bad setting or input of this job: one line, exit code 2
+            if debug() or not is_input_error(e):
+                raise
+            raise SystemExit(fail(PROG, e)) from None
         _print_summary(cfg, run_dir, summary)
         return float(summary["cat_acc"])
 
     saved = sys.argv
-    sys.argv = ["bishtorch evaluate", *argv]
+    sys.argv = [PROG, *argv]
     try:
         app()
     except SystemExit as e:

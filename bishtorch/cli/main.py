@@ -5,6 +5,7 @@ Commands that run experiments take Hydra overrides (``key=value``); Hydra stays 
 """
 
 import importlib
+import os
 import sys
 
 COMMANDS = {
@@ -22,13 +23,23 @@ COMMANDS = {
 
 
 def _usage() -> str:
-    lines = ["usage: bishtorch <command> [args...]", "", "commands:"]
+    lines = ["usage: bishtorch [--debug] <command> [args...]", "", "commands:"]
     lines += [f"  {name:<14} {help_}" for name, (_, help_) in COMMANDS.items()]
+    lines += ["", "A bad input or setting: one line on stderr, exit code 2; --debug (or HYDRA_FULL_ERROR=1) shows "
+              "the traceback."]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--debug" in argv:
+        argv.remove("--debug")
+        saved = os.environ.get("BISHTORCH_DEBUG")
+        os.environ["BISHTORCH_DEBUG"] = "1"
+        try:
+            return main(argv)
+        finally:
+            os.environ.pop("BISHTORCH_DEBUG") if saved is None else os.environ.update(BISHTORCH_DEBUG=saved)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0
@@ -39,9 +50,16 @@ def main(argv: list[str] | None = None) -> int:
     from bishtorch import threads  # the CPU thread policy (bench threads): before torch starts OpenMP
 
     threads.prefer_passive_wait()
+    from bishtorch.cli.common import debug, fail, is_input_error
+
     module = importlib.import_module(COMMANDS[name][0])
     threads.apply_thread_policy()
-    return int(module.main(rest) or 0)
+    try:
+        return int(module.main(rest) or 0)
+    except Exception as e:  # noqa: BLE001 - what a command let through: one line unless --debug
+        if debug() or not is_input_error(e):
+            raise
+        return fail(f"bishtorch {name}", e)
 
 
 if __name__ == "__main__":

@@ -94,4 +94,4 @@ def _timed_run(cfg: RDBuildCfg):
 
 def main(argv: list[str]) -> int:
     return run_command("bishtorch rd-build", argv, USAGE, "rd_build", lambda d: build(RDBuildCfg, d), _timed_run, show,
-                       help_flags=("-h", "--help", "--usage"), one_line=False)
+                       help_flags=("-h", "--help", "--usage"))

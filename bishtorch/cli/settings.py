@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from bishtorch.config.convert import ConfigError
 from bishtorch.data.dataset import DataCfg
+from bishtorch.device import check_device_name
 from bishtorch.eval.protocol import ProtocolCfg
 from bishtorch.grasp import CandidateCfg
 from bishtorch.perception.occupancy import OccupancyCfg
@@ -23,7 +24,10 @@ from bishtorch.task import ScenePipelineCfg, SceneStagesCfg, TaskCfg, segmenter_
 
 
 class _SegmenterSettings:
-    """Mixin of the run settings with ``views``, ``render``, ``bank`` and ``bish``."""
+    """Mixin of the run settings with ``views``, ``render``, ``bank``, ``bish`` and ``device``."""
+
+    def __post_init__(self):
+        check_device_name(self.device)
 
     def segmenter_cfg(self):
         """The segmenter's settings: :func:`bishtorch.task.bank.segmenter_cfg` of ``self``."""

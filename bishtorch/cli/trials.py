@@ -73,4 +73,4 @@ def show(out) -> int:
 
 def main(argv: list[str]) -> int:
     return run_command("bishtorch trials", argv, USAGE, "trials", make_cfg, run, show,
-                       help_flags=("-h", "--help", "--usage"), one_line=False)
+                       help_flags=("-h", "--help", "--usage"))

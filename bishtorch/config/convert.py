@@ -10,9 +10,9 @@ import types
 import typing
 from typing import Any, Literal, get_args, get_origin
 
+from bishtorch.errors import ConfigError
 
-class ConfigError(ValueError):
-    """A configuration value does not fit its settings dataclass; the message names the key path."""
+__all__ = ["ConfigError", "build", "to_dict"]
 
 
 def _is_optional(tp) -> tuple[bool, Any]:
@@ -88,6 +88,10 @@ def build(cls, mapping: dict | None, path: str = ""):
         kwargs[name] = _convert(hints[name], value, f"{path}.{name}" if path else name)
     try:
         return cls(**kwargs)
+    except ConfigError as e:  # a range check of the dataclass: prefix the key path
+        if e.key is None or not path:
+            raise
+        raise ConfigError(f"{path}.{e.key}: {e.detail}", f"{path}.{e.key}", e.detail) from None
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{path or cls.__name__}: {e}") from None
 

@@ -22,6 +22,8 @@ import torch
 
 from bishtorch.data.dataset import ObjectDataset, stratified_folds
 from bishtorch.data.procedural import make_object
+from bishtorch.errors import InputError
+from bishtorch.io.ply import PlyFormatError, check_ply_body, read_ply_header
 from bishtorch.provenance import read_json, write_bytes
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
@@ -78,24 +80,22 @@ def read_labelled_ply(path: str | Path, name: str | None = None) -> SurfelCloud:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     data = path.read_bytes()
-    end = data.find(b"end_header\n")
-    if not data.startswith(b"ply\n") or end < 0:
-        raise ValueError(f"{path}: not a PLY file")
-    lines = data[:end].decode().splitlines()
-    if "format binary_little_endian 1.0" not in lines:
-        raise ValueError(f"{path}: expected a binary little-endian PLY")
-    props = [ln.split()[-1] for ln in lines if ln.startswith("property ")]
-    if props != list(_PLY_DTYPE.names):
-        raise ValueError(f"{path}: vertex properties {props}, expected {list(_PLY_DTYPE.names)}")
-    n = int(next(ln.split()[-1] for ln in lines if ln.startswith("element vertex")))
-    comments = {ln.split()[1]: ln.split(maxsplit=2)[2] if len(ln.split()) > 2 else ""
-                for ln in lines if ln.startswith("comment ")}
-    rec = np.frombuffer(data, _PLY_DTYPE, count=n, offset=end + len(b"end_header\n"))
+    head = read_ply_header(data, path)
+    want = [(_PLY_TYPES[_PLY_DTYPE[k].str], k) for k in _PLY_DTYPE.names]
+    if head.format != "binary_little_endian" or [(e.name, e.properties) for e in head.elements] != [("vertex", want)]:
+        raise PlyFormatError(f"{path}: expected a binary little-endian PLY of one vertex element with properties "
+                             f"{want}, got {head.format} {[(e.name, e.properties) for e in head.elements]}")
+    check_ply_body(data, head, path)
+    comments = dict(c.partition(" ")[::2] for c in head.comments)
+    rec = np.frombuffer(data, _PLY_DTYPE, count=head.elements[0].count, offset=head.offset)
     pts = np.stack([rec["x"], rec["y"], rec["z"]], 1)
     nrm = np.stack([rec["nx"], rec["ny"], rec["nz"]], 1)
-    return SurfelCloud(name or path.stem, comments.get("category", ""), torch.from_numpy(pts.copy()),
-                       torch.from_numpy(nrm.copy()), torch.from_numpy(rec["radius"].copy()),
-                       torch.from_numpy(rec["label"].astype(np.int64)), tuple(comments.get("labels", "").split()))
+    try:
+        return SurfelCloud(name or path.stem, comments.get("category", ""), torch.from_numpy(pts.copy()),
+                           torch.from_numpy(nrm.copy()), torch.from_numpy(rec["radius"].copy()),
+                           torch.from_numpy(rec["label"].astype(np.int64)), tuple(comments.get("labels", "").split()))
+    except InputError as e:                                     # non-finite values, labels out of the table, ...
+        raise PlyFormatError(f"{path}: {e}") from None
 
 
 class SceneMap(NamedTuple):

@@ -46,8 +46,10 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from bishtorch.checks import check_at_least, check_setting
 from bishtorch.data.dataset import Fold, ObjectDataset, stratified_folds
 from bishtorch.device import synchronize
+from bishtorch.errors import FileFormatError
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.pipeline.bank import ImageBank, render_bank_views
 from bishtorch.pipeline.match import select_slabs
@@ -58,6 +60,7 @@ from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
 from bishtorch.task.bank import segmenter_cfg
 
 RUN_FORMAT = 1
+FOLD_SCHEMA = 1         # fold files are sealed (provenance.write_json(seal=...)); unsealed ones still read
 
 
 @dataclass(frozen=True)
@@ -84,8 +87,11 @@ class ProtocolCfg:
     view_filter: bool = False
 
     def __post_init__(self):
-        if self.test_fraction is not None and not 0 < self.test_fraction <= 1:
-            raise ValueError(f"test_fraction must be in (0, 1] or None, got {self.test_fraction}")
+        check_at_least(self, 2, "folds")
+        check_at_least(self, 1, "repetitions", "batch_clouds")
+        check_at_least(self, 0, "examples_per_category")
+        f = self.test_fraction
+        check_setting("test_fraction", f, f is None or 0 < f <= 1, "a number in (0, 1] or null")
 
     @property
     def completeness(self) -> bool:
@@ -310,6 +316,18 @@ def fold_path(run_dir: Path, rep: int, fold: int) -> Path:
     return Path(run_dir) / "folds" / f"r{rep:02d}_f{fold}.json"
 
 
+def _finished(path: Path) -> bool:
+    """Whether ``path`` holds a finished fold; a torn or altered fold file is named in a warning and recomputed."""
+    if not path.is_file():
+        return False
+    try:
+        fold = read_json(path, seal=FOLD_SCHEMA)
+    except FileFormatError as e:
+        warnings.warn(f"recomputing the fold of a damaged file: {e}", stacklevel=3)
+        return False
+    return isinstance(fold, dict) and "error" in fold and fold["error"] is None
+
+
 def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: ProtocolCfg, run_dir: str | Path,
                          device: torch.device | str = "cpu", progress: bool = True) -> list[Path]:
     """Run (or resume) every (repetition, fold) of the protocol; returns the fold files.
@@ -324,7 +342,7 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
         seed = protocol.seed + rep
         for k, fold in enumerate(stratified_folds(dataset.object_categories, protocol.folds, seed)):
             path = fold_path(run_dir, rep, k)
-            if path.is_file() and read_json(path).get("error") is None:
+            if _finished(path):
                 continue
             plan.append((rep, seed, k, fold, path))
     paths = [fold_path(run_dir, r, k) for r in range(protocol.repetitions) for k in range(protocol.folds)]
@@ -347,9 +365,9 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
             head |= {"test_fraction": tests.fraction, "view_filter": tests.view_filter}
         try:
             out = run_fold(store, dataset, fold, cfg, device, progress, save_example, tests)
-            write_json(path, {**head, **out, "error": None})
+            write_json(path, {**head, **out, "error": None}, seal=FOLD_SCHEMA)
         except Exception:  # noqa: BLE001 - a crashed fold is recorded, the others go on
-            write_json(path, {**head, "clouds": [], "error": traceback.format_exc()})
+            write_json(path, {**head, "clouds": [], "error": traceback.format_exc()}, seal=FOLD_SCHEMA)
             if progress:
                 tqdm.write(f"fold r{rep}_f{k} failed; traceback in {path}")
     return paths

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bishtorch.errors import FileFormatError
 from bishtorch.metrics import categorization_accuracy, confusion_matrix, per_category_accuracy
 from bishtorch.provenance import read_json, write_json
 
@@ -32,7 +33,7 @@ _FOLD_RE = re.compile(r"^r(\d+)_f(\d+)\.json$")
 _CLOUD_FIELDS = ("name", "category", "predicted", "num_points", "num_correct")
 
 
-class RunFormatError(ValueError):
+class RunFormatError(FileFormatError):
     """A run folder file lacks a field or has one of the wrong type; the message names the file and field."""
 
 

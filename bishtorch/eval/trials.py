@@ -66,6 +66,7 @@ from bishtorch.task import (
 __all__ = ["TrialsCfg", "TrialSpec", "trial_specs", "bank_clouds", "run_trial", "run_trials", "summarize",
            "PAPER_PARTS", "level_key"]
 
+TRIAL_SCHEMA = 1        # trial files are sealed; a damaged one is run again
 PAPER_PARTS = {"jug": "handle", "cup": "handle", "fourleg": "head", "hammer": "handle"}
 
 
@@ -307,16 +308,16 @@ def run_trials(cfg: TrialsCfg) -> dict:
         f = _trial_file(out, s.index)
         if f.is_file():
             try:
-                old = read_json(f)
+                old = read_json(f, seal=TRIAL_SCHEMA)
                 if old.get("complete") and old.get("key") == key:
                     continue
             except (ValueError, OSError):
-                pass
+                pass                                           # torn or altered: run the trial again
         todo.append(s)
     robot = Robot.load(dtype=torch.float32)
     path = make_scan_path(cfg.scan) if todo else None
     for s in tqdm(todo, desc="grasping trials", unit="trial", disable=not cfg.progress):
-        write_json(_trial_file(out, s.index), run_trial(s, cfg, path, robot))
+        write_json(_trial_file(out, s.index), run_trial(s, cfg, path, robot), seal=TRIAL_SCHEMA)
     summary = summarize(out, [s.index for s in specs], key)
     summary["cfg_key"], summary["ran"], summary["skipped"] = key, len(todo), len(specs) - len(todo)
     summary["setup"] = {"camera": f"{cfg.camera.width} x {cfg.camera.height}",

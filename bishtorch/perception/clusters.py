@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_at_least, check_positive
 from bishtorch.sensor.frames import SurfelMap
 from bishtorch.structures import SurfelCloud
 
@@ -53,6 +54,12 @@ class ClusterCfg:
     th_cl: float = 0.02
     min_cluster_size: int = 50
     max_cluster_size: int | None = None
+
+    def __post_init__(self):
+        check_positive(self, "th_plane", "th_cl")
+        check_at_least(self, 3, "ransac_n")
+        check_at_least(self, 1, "ransac_iters", "plane_tries", "min_cluster_size")
+        check_at_least(self, self.min_cluster_size, "max_cluster_size")
 
 
 @dataclass

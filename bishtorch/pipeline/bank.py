@@ -9,8 +9,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -21,16 +19,21 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from bishtorch.checks import check_at_least, check_choice
 from bishtorch.device import synchronize
+from bishtorch.errors import ChecksumError, FileFormatError, InputError
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
-from bishtorch.ops.slabs import cut_slabs_hv
+from bishtorch.ops.slabs import MODES, cut_slabs_hv
 from bishtorch.pipeline.match import select_slabs
 from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
 from bishtorch.pipeline.render import RenderCfg, label_images, render_views
 from bishtorch.pipeline.views import ViewsCfg
-from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, concat_slabs
+from bishtorch.provenance import read_sealed, write_sealed
+from bishtorch.structures import CloudBatch, Slabs, SurfelCloud, check_clouds, concat_slabs
 
-BANK_FORMAT = 1
+BANK_FORMAT = 2             # 2: sealed (schema version and payload checksum); 1: a bare torch file, still read
+_PAYLOAD_KEYS = ("categories", "label_names", "object_names", "object_category", "image_object", "image_view",
+                 "labels", "slabs_h", "slabs_v", "prototypes", "settings", "checksums")
 
 
 @dataclass
@@ -50,6 +53,10 @@ class BankCfg:
     proto_seed: int = 0
     mode: str = "fidelity"
     batch_clouds: int = 4
+
+    def __post_init__(self):
+        check_at_least(self, 1, "k_data", "k_proto", "batch_clouds")
+        check_choice("mode", self.mode, MODES)
 
 
 def cloud_checksum(cloud: SurfelCloud) -> str:
@@ -89,8 +96,13 @@ def render_bank_views(clouds: list[SurfelCloud], views: ViewsCfg, render: Render
     bar.close()
 
 
-class BankMismatchError(ValueError):
-    """A saved bank was built with other settings or data than those requested."""
+class BankMismatchError(FileFormatError):
+    """A saved bank was built with other settings or data than those requested, or cannot be read faithfully
+    (torn, altered, inconsistent); the message names the file and the first difference."""
+
+
+class BankChecksumError(BankMismatchError, ChecksumError):
+    """A saved bank's payload does not match its checksum or schema version."""
 
 
 @dataclass
@@ -158,13 +170,12 @@ class ImageBank:
             prototypes: choose the prototypes (else left empty, for :meth:`subset` and
                 :meth:`choose_prototypes` later).
         """
-        if not clouds:
-            raise ValueError("ImageBank.build: no labelled clouds")
-        for c in clouds:
-            if len(c) == 0:
-                raise ValueError(f"ImageBank.build: cloud {c.name} has no points")
-            if not torch.isfinite(c.points).all():
-                raise ValueError(f"ImageBank.build: cloud {c.name} has non-finite coordinates")
+        clouds = check_clouds("ImageBank.build: clouds", clouds)
+        for i, c in enumerate(clouds):
+            if not c.label_names:
+                raise InputError(f"ImageBank.build: clouds[{i}] ({c.name}): expected a table of label names, got none")
+            if not bool((c.labels >= 0).any()):
+                raise InputError(f"ImageBank.build: clouds[{i}] ({c.name}): expected labelled points, all are -1")
         order = sorted(range(len(clouds)), key=lambda i: (clouds[i].category, clouds[i].name))
         clouds = [clouds[i] for i in order]
         lab_chunks, sh, sv = [], [], []
@@ -269,9 +280,7 @@ class ImageBank:
 
     # --- persistence -----------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:
-        """Write the bank to one file atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        """Write the bank to one file atomically, sealed (:func:`~bishtorch.provenance.write_sealed`)."""
         payload = {
             "format": BANK_FORMAT, "categories": self.categories, "label_names": self.label_names,
             "object_names": self.object_names, "object_category": self.object_category.cpu(),
@@ -282,15 +291,7 @@ class ImageBank:
         }
         buf = io.BytesIO()
         torch.save(payload, buf)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(buf.getvalue())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_sealed(path, buf.getvalue(), "image bank", BANK_FORMAT)
 
     @classmethod
     def load(cls, path: str | Path, views: ViewsCfg | None = None, render: RenderCfg | None = None,
@@ -298,23 +299,23 @@ class ImageBank:
         """Load a saved bank, checking it against the requested settings and source clouds.
 
         Raises:
-            BankMismatchError: a setting or a cloud checksum differs (the message names the first difference).
+            BankChecksumError: the payload does not match its checksum or schema version (torn, altered, old).
+            BankMismatchError: a setting or a cloud checksum differs (the message names the first difference), or
+                the payload is not a consistent bank (a missing key, bad JSON settings, label images and slabs of
+                different counts, ...).
         """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no image bank file")
+        sealed = read_sealed(path, "image bank", BANK_FORMAT, BankChecksumError)
         try:
-            p = torch.load(path, map_location="cpu", weights_only=True)
+            p = torch.load(io.BytesIO(sealed) if sealed is not None else path, map_location="cpu", weights_only=True)
         except Exception as e:  # noqa: BLE001 - any unpickling failure means a corrupt or foreign file
-            raise BankMismatchError(f"{path}: not a readable image bank ({e})") from None
-        if not isinstance(p, dict) or p.get("format") != BANK_FORMAT:
-            raise BankMismatchError(f"{path}: unknown bank format {p.get('format') if isinstance(p, dict) else p!r}")
-        bank = cls(
-            categories=p["categories"], label_names={k: tuple(v) for k, v in p["label_names"].items()},
-            object_names=p["object_names"], object_category=p["object_category"], image_object=p["image_object"],
-            image_view=p["image_view"], labels=p["labels"], slabs_h=Slabs(*p["slabs_h"]), slabs_v=Slabs(*p["slabs_v"]),
-            prototypes=p["prototypes"], settings=json.loads(p["settings"]), checksums=p["checksums"],
-        )
+            raise BankMismatchError(f"{path}: not a readable image bank ({' '.join(str(e).split())[:200]})") from None
+        fmt = p.get("format") if isinstance(p, dict) else p
+        if fmt != (BANK_FORMAT if sealed is not None else 1):
+            raise BankMismatchError(f"{path}: unknown bank format {fmt!r}: rebuild it")
+        bank = _bank_of_payload(cls, p, path)
         if views is not None and render is not None and cfg is not None:
             want = _settings(views, render, cfg)
             for key in sorted(set(want) | set(bank.settings)):
@@ -331,6 +332,34 @@ class ImageBank:
                 if got[name] != known[name]:
                     raise BankMismatchError(f"{path}: cloud {name} differs from the one the bank was built from")
         return bank
+
+
+def _bank_of_payload(cls, p: dict, path: Path) -> ImageBank:
+    """The bank of a loaded payload, its keys, types and counts checked (:class:`BankMismatchError` naming the
+    file and what is wrong)."""
+    missing = [k for k in _PAYLOAD_KEYS if k not in p]
+    if missing:
+        raise BankMismatchError(f"{path}: the bank's payload lacks {missing}: rebuild it")
+    try:
+        settings = json.loads(p["settings"])
+        bank = cls(
+            categories=list(p["categories"]), label_names={k: tuple(v) for k, v in p["label_names"].items()},
+            object_names=list(p["object_names"]), object_category=p["object_category"],
+            image_object=p["image_object"], image_view=p["image_view"], labels=p["labels"],
+            slabs_h=Slabs(*p["slabs_h"]), slabs_v=Slabs(*p["slabs_v"]), prototypes=p["prototypes"],
+            settings=settings, checksums=list(p["checksums"]),
+        )
+    except (TypeError, ValueError, AttributeError) as e:
+        raise BankMismatchError(f"{path}: not a consistent image bank ({e}): rebuild it") from None
+    M, O = len(bank.image_object), len(bank.object_names)
+    counts = {"labels": len(bank.labels), "image_view": len(bank.image_view), "slabs_h": len(bank.slabs_h.n),
+              "slabs_v": len(bank.slabs_v.n)}
+    bad = {k: n for k, n in counts.items() if n != M}
+    if bad or len(bank.object_category) != O or len(bank.checksums) != O or not isinstance(settings, dict):
+        raise BankMismatchError(f"{path}: inconsistent image bank ({M} images, {O} objects; found {bad or counts}, "
+                                f"{len(bank.object_category)} object categories, {len(bank.checksums)} checksums): "
+                                "rebuild it")
+    return bank
 
 
 def _flatten(prefix: str, d: dict) -> dict:

@@ -10,6 +10,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_at_least, check_choice, check_positive, check_setting
 from bishtorch.ops.rasterize import label_images, rasterize_surfels, silhouettes
 from bishtorch.pipeline.views import (
     ViewsCfg,
@@ -60,6 +61,14 @@ class RenderCfg:
     max_clouds_per_call: int | None = None
     depth_passes: int = 2
     num_workers: int = 1
+
+    def __post_init__(self):
+        check_at_least(self, 8, "image_size")
+        check_at_least(self, 1, "max_clouds_per_call", "depth_passes", "num_workers")
+        check_at_least(self, 0, "near")
+        check_positive(self, "focal", "max_radius_px", "normal_eps")
+        check_setting("far", self.far, self.far > self.near, f"a number > near={self.near}")
+        check_choice("mode", self.mode, ("fidelity", "clean"))
 
 
 class RenderResult(NamedTuple):

@@ -11,15 +11,17 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import as_tensor, check_at_least, check_choice, check_integer, check_range, check_shape
+from bishtorch.errors import InputError
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slab_dp import INF_COST
-from bishtorch.ops.slabs import SlabsHV, cut_slabs_hv
+from bishtorch.ops.slabs import MODES, SlabsHV, cut_slabs_hv
 from bishtorch.pipeline.bank import BankCfg, ImageBank
 from bishtorch.pipeline.match import argmin_first, category_scores, select_slabs
 from bishtorch.pipeline.render import RenderCfg, render_views
 from bishtorch.pipeline.transfer import fuse, transfer_and_vote, vote_order
-from bishtorch.pipeline.views import ViewsCfg
-from bishtorch.structures import CloudBatch, SurfelCloud
+from bishtorch.pipeline.views import ViewsCfg, view_angles
+from bishtorch.structures import CloudBatch, SurfelCloud, check_clouds
 
 MIN_POINTS = 10
 
@@ -46,6 +48,13 @@ class BishCfg:
     graphcut_k: int = 10
     graphcut_lambda: float = 0.5
     max_bytes: int = 2**31
+
+    def __post_init__(self):
+        check_at_least(self, 1, "k_test", "graphcut_k", "max_bytes")
+        check_at_least(self, 0, "graphcut_lambda")
+        check_choice("mode", self.mode, MODES)
+        check_choice("categorize", self.categorize, ("released", "symmetric"))
+        check_choice("fusion", self.fusion, ("knn", "graphcut"))
 
 
 @dataclass
@@ -96,6 +105,8 @@ class BishSegmenter:
     @classmethod
     def build(cls, clouds: list[SurfelCloud], cfg: SegmenterCfg = SegmenterCfg(),
               progress: bool = False) -> "BishSegmenter":
+        """The segmenter of the bank of labelled ``clouds`` (:meth:`ImageBank.build`: each cloud validated with its
+        labels, a label-name table and at least one labelled point)."""
         return cls(ImageBank.build(clouds, cfg.views, cfg.render, cfg.bank, progress), cfg)
 
     @classmethod
@@ -113,16 +124,25 @@ class BishSegmenter:
             clouds: ``B`` test clouds.
             views: optional ``[V]`` (or ``[B, V]``) bool mask of the virtual views to use (viewpoint-aware filter).
         """
-        for c in clouds:
-            if len(c) < MIN_POINTS:
-                raise ValueError(f"cloud {c.name}: {len(c)} points, at least {MIN_POINTS} needed")
-            if not torch.isfinite(c.points).all():
-                raise ValueError(f"cloud {c.name}: non-finite point coordinates")
-        batch = CloudBatch.from_clouds(clouds)
+        clouds = check_clouds("clouds", clouds, labels=False, min_points=MIN_POINTS)
+        views = self._check_views(views, len(clouds))
+        batch = CloudBatch.from_clouds(clouds, labels=False)
         index = render_views(batch, self.cfg.views, self.cfg.render).index
         B, V, H, W = index.shape
         h, v = cut_slabs_hv((index >= 0).reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
         return self.test_views(index, h, v, views)
+
+    def _check_views(self, views, B: int) -> Tensor | None:
+        """The view mask at the door: ``[V]`` or ``[B, V]`` of bools (or 0 / 1), ``V`` the settings' views."""
+        if views is None:
+            return None
+        views = as_tensor("views", views)
+        V = len(view_angles(self.cfg.views))
+        check_shape("views", views, (V,) if views.dim() == 1 else (B, V))
+        if views.dtype != torch.bool:
+            check_integer("views", views)
+            check_range("views", views, 0, 1)
+        return views.bool()
 
     def test_views(self, index: Tensor, slabs_h, slabs_v, views: Tensor | None = None) -> TestViews:
         """Test views from rendered index images and their ``k_test`` slabs.
@@ -176,7 +196,7 @@ class BishSegmenter:
         matches = torch.full((V,), -1, dtype=torch.long, device=D.device)
         dist = torch.full((V,), INF_COST, dtype=torch.long, device=D.device)
         if n_valid == 0:
-            raise ValueError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
+            raise InputError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
         local = argmin_first(D)                                         # ties: first in (object, view) order
         vid = torch.nonzero(valid).flatten()
         matches[vid] = images[local[vid]]
@@ -195,20 +215,20 @@ class BishSegmenter:
     # --- public API ------------------------------------------------------------------------------------------
     def categorize(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[str]:
         """Predicted category of each cloud (ties: the first category in sorted order)."""
-        clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
+        clouds = check_clouds("clouds", clouds, labels=False)
         scores = self.categorize_views(self.render_test(clouds, views))
         return [self.bank.categories[int(i)] for i in scores.argmin(1)]
 
     def segment(self, cloud: SurfelCloud, category: str, views: Tensor | None = None) -> Prediction:
         """Part labels of ``cloud`` assuming it belongs to ``category``."""
         if category not in self.bank.categories:
-            raise KeyError(f"category {category!r} not in the bank ({', '.join(self.bank.categories)})")
+            raise InputError(f"category: {category!r} not in the bank ({', '.join(self.bank.categories)})")
         test = self.render_test([cloud], views)
         return self.segment_views(cloud, test, 0, self.bank.categories.index(category))
 
     def predict(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[Prediction]:
         """Categorize, then segment with the predicted category, for one cloud or a batch."""
-        clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
+        clouds = check_clouds("clouds", clouds, labels=False)
         test = self.render_test(clouds, views)
         scores = self.categorize_views(test)
         out = []

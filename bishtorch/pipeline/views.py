@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_at_least, check_choice
+
 __all__ = [
     "ViewsCfg",
     "view_angles",
@@ -58,6 +60,10 @@ class ViewsCfg:
     num_views: int | None = None
     grid_theta_y_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0, 180.0)
     grid_theta_z_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+
+    def __post_init__(self):
+        check_choice("kind", self.kind, ("grid", "fibonacci"))
+        check_at_least(self, 1, "num_views")
 
 
 def view_angles(cfg: ViewsCfg) -> Tensor:

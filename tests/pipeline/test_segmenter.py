@@ -7,6 +7,7 @@ import torch
 
 from bishtorch.data.procedural import make_object
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
+from bishtorch.errors import InputError
 from bishtorch.pipeline.bank import BankCfg, BankMismatchError, ImageBank
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import BishCfg, BishSegmenter, SegmenterCfg
@@ -90,14 +91,14 @@ def test_view_subset(segmenter, clouds):
 
 def test_bad_input(segmenter, clouds):
     c = clouds[0]
-    with pytest.raises(KeyError, match="'jug' not in the bank"):
+    with pytest.raises(InputError, match="'jug' not in the bank"):
         segmenter.segment(c, "jug")
     few = dataclasses.replace(c, points=c.points[:5], normals=c.normals[:5], radii=c.radii[:5], labels=c.labels[:5])
-    with pytest.raises(ValueError, match="5 points"):
+    with pytest.raises(InputError, match="at least 10 points, got 5"):
         segmenter.predict(few)
     bad = dataclasses.replace(c, points=c.points.clone())
     bad.points[3, 1] = float("nan")
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(InputError, match="points: 1 of 1800 values are NaN or infinite"):
         segmenter.predict(bad)
 
 

@@ -18,7 +18,9 @@ Layout (the README has it as a table); topic: schema, content:
 - ``/camera/calibration``: foxglove.CameraCalibration, per frame: ``width``, ``height``, ``K``, ``P``,
   ``R = I``, ``distortion_model = "plumb_bob"``, ``D = 0``.
 - ``/camera/depth``: foxglove.RawImage, per frame, ``frame_id = camera_optical``: ``32FC1`` z-depth in metres
-  (default, exact round trip) or ``16UC1`` millimetres (rounded); ``0`` = no return (NaN / inf read as ``0``).
+  (default, exact round trip) or ``16UC1`` millimetres (rounded); ``0`` = no return (NaN, inf and negative depth
+  read as ``0``). The data must be exactly ``height * step`` bytes, ``step`` the row of the announced encoding
+  padded by less than 64 bytes (a ``16UC1`` frame carrying float32 data is a ``RecordingError``).
 - ``/camera/object_id`` (optional, simulated scans): foxglove.RawImage ``16UC1``, stored value = ``object_id
   + 1`` (``0`` no return, ``1`` table, ``k + 1`` object ``k``).
 - ``/camera/part_label`` (optional): foxglove.RawImage ``16UC1``, stored value = ``part_label + 1`` (``0`` none).

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.errors import FileFormatError
 from bishtorch.sensor.camera import CameraCfg
 
 LAYOUT_VERSION = "1"
@@ -34,7 +35,7 @@ _SCHEMA_OF = {
 _DEPTH_ENCODINGS = ("32FC1", "16UC1")
 
 
-class RecordingError(ValueError):
+class RecordingError(FileFormatError):
     """A recording that cannot be read as a scan; the message names the file and what is wrong."""
 
 

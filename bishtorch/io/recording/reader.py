@@ -182,14 +182,19 @@ def _decoder(path: Path, topic: str, channel, schema, allowed: Sequence[str]):
     return decode
 
 
+MAX_ROW_PADDING = 64   # bytes an image row may be padded by (alignment); more means another encoding than announced
+
+
 def _image_array(path: Path, msg, topic: str, i: int) -> np.ndarray:
     H, W, enc, step = int(msg.height), int(msg.width), msg.encoding, int(msg.step)
     dt = {"32FC1": np.dtype("<f4"), "16UC1": np.dtype("<u2"), "mono16": np.dtype("<u2")}.get(enc)
     if dt is None:
         raise RecordingError(f"{path}: {topic} frame {i} has encoding {enc!r}; supported: 32FC1, 16UC1, mono16")
-    if step < W * dt.itemsize or len(msg.data) < step * H:
-        raise RecordingError(f"{path}: {topic} frame {i}: {len(msg.data)} bytes do not hold {H} x {W} {enc} "
-                             f"rows of step {step}")
+    row = W * dt.itemsize
+    if not row <= step < row + MAX_ROW_PADDING or len(msg.data) != step * H:
+        raise RecordingError(f"{path}: {topic} frame {i}: {len(msg.data)} bytes in rows of step {step} are not "
+                             f"{H} x {W} {enc} pixels ({row * H} bytes, rows padded by less than "
+                             f"{MAX_ROW_PADDING}): another encoding than the one announced?")
     rows = np.frombuffer(msg.data, np.uint8, count=step * H).reshape(H, step)[:, :W * dt.itemsize]
     return np.ascontiguousarray(rows).view(dt).astype(dt.newbyteorder("="))
 
@@ -280,7 +285,7 @@ def read_recording(path: str | Path, pose_tolerance_ns: int = 0, world_frame: st
                                  f"(t={times[i]} ns) is {m.width} x {m.height}")
         a = _image_array(path, m, TOPICS["depth"], i)
         d = a.astype(np.float32) / 1000.0 if m.encoding in ("16UC1", "mono16") else a.astype(np.float32)
-        depth.append(np.where(np.isfinite(d), d, 0.0).astype(np.float32))
+        depth.append(np.where(np.isfinite(d) & (d > 0), d, 0.0).astype(np.float32))   # NaN, inf, <= 0: no return
     depth_t = torch.from_numpy(np.stack(depth))
 
     # Transforms: static edges (valid always) and per-edge time series from /tf.
@@ -290,9 +295,16 @@ def read_recording(path: str | Path, pose_tolerance_ns: int = 0, world_frame: st
     def edges(msg):
         return list(msg.transforms) if hasattr(msg, "transforms") else [msg]
 
-    for _, msg in decoded("tf_static"):
+    def matrix(tf, key: str, k: int) -> np.ndarray:
+        try:
+            return _transform_matrix(tf)
+        except ValueError as e:                                  # a zero or non-finite quaternion
+            raise RecordingError(f"{path}: {TOPICS[key]} message {k}, frame {tf.child_frame_id!r} (parent "
+                                 f"{tf.parent_frame_id!r}): {e}") from None
+
+    for k, (_, msg) in enumerate(decoded("tf_static")):
         for tf in edges(msg):
-            static[tf.child_frame_id] = (tf.parent_frame_id, _transform_matrix(tf))
+            static[tf.child_frame_id] = (tf.parent_frame_id, matrix(tf, "tf_static", k))
     for k, (lt, msg) in enumerate(decoded("tf")):
         for tf in edges(msg):
             child, parent = tf.child_frame_id, tf.parent_frame_id
@@ -304,7 +316,7 @@ def read_recording(path: str | Path, pose_tolerance_ns: int = 0, world_frame: st
                 raise RecordingError(f"{path}: poses out of order on /tf: {parent} -> {child} in message {k} has "
                                      f"timestamp {t} ns, not after the previous one ({ts[-1]} ns)")
             ts.append(t)
-            Ts.append(_transform_matrix(tf))
+            Ts.append(matrix(tf, "tf", k))
     both = sorted(set(static) & set(dynamic))
     if both:
         raise RecordingError(f"{path}: frames {both} are both on /tf_static and /tf")
