@@ -23,7 +23,8 @@ from torch import Tensor
 from bishtorch.errors import ConfigError, InputError, InputTypeError
 
 __all__ = ["as_tensor", "check_shape", "check_floating", "check_integer", "check_finite", "check_same_device",
-           "check_range", "check_setting", "check_choice", "check_at_least", "check_positive"]
+           "check_range", "check_setting", "check_choice", "check_at_least", "check_positive", "check_tensor",
+           "check_int_arg"]
 
 
 def _fmt(shape: Sequence, dims: dict) -> str:
@@ -50,19 +51,20 @@ def as_tensor(name: str, x, dtype: torch.dtype | None = None) -> Tensor:
 def check_shape(name: str, x: Tensor, shape: Sequence, dims: dict | None = None) -> None:
     """``x.shape`` against ``shape`` (ints, names bound in ``dims``, a leading ``"*"``)."""
     dims = {} if dims is None else dims
+    before = dict(dims)                                  # the message shows the sizes bound by earlier checks
     shape = tuple(shape)
     lead = shape[:1] == ("*",)
     want = shape[1:] if lead else shape
     got = tuple(x.shape)
     if (len(got) < len(want)) if lead else (len(got) != len(want)):
-        raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+        raise InputError(f"{name}: expected shape {_fmt(shape, before)}, got {list(got)}")
     tail = got[len(got) - len(want):]
     for d, g in zip(want, tail, strict=True):
         if isinstance(d, int):
             if d != g:
-                raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+                raise InputError(f"{name}: expected shape {_fmt(shape, before)}, got {list(got)}")
         elif d in dims and dims[d] != g:
-            raise InputError(f"{name}: expected shape {_fmt(shape, dims)}, got {list(got)}")
+            raise InputError(f"{name}: expected shape {_fmt(shape, before)}, got {list(got)}")
         else:
             dims.setdefault(d, g)
 
@@ -128,3 +130,38 @@ def check_positive(cfg, *keys: str) -> None:
         v = getattr(cfg, k)
         if v is not None:
             check_setting(k, v, isinstance(v, int | float) and not isinstance(v, bool) and v > 0, "a number > 0")
+
+
+_KINDS = {"float": check_floating, "int": check_integer}
+
+
+def check_tensor(name: str, x, shape: Sequence | None = None, kind: str | None = None, finite: bool = False,
+                 dims: dict | None = None, low=None, high=None) -> Tensor:
+    """The one-line door of an ``ops`` / ``pipeline`` argument: ``x`` as a tensor (:func:`as_tensor`), its shape
+    (:func:`check_shape`, names bound in ``dims``), ``kind`` ``"float"`` / ``"int"`` / ``"bool"`` (integers 0 / 1
+    pass as bool) / ``None``, finite values and the range ``[low, high]``; returns the tensor."""
+    x = as_tensor(name, x)
+    if shape is not None:
+        check_shape(name, x, shape, dims)
+    if kind == "bool":
+        if x.dtype != torch.bool:
+            check_integer(name, x)
+            check_range(name, x, 0, 1)
+    elif kind is not None:
+        _KINDS[kind](name, x)
+    if finite:
+        check_finite(name, x)
+    if low is not None or high is not None:
+        check_range(name, x, low, high)
+    return x
+
+
+def check_int_arg(name: str, value, low: int | None = None) -> int:
+    """A Python integer argument (``bool`` excluded, a 0-d integer tensor accepted) ``>= low``."""
+    if isinstance(value, Tensor) and value.dim() == 0 and not value.is_floating_point():
+        value = int(value)
+    if not isinstance(value, int | np.integer) or isinstance(value, bool):
+        raise InputTypeError(f"{name}: expected an integer, got {type(value).__name__} {value!r}")
+    if low is not None and value < low:
+        raise InputError(f"{name}: expected an integer >= {low}, got {value}")
+    return int(value)

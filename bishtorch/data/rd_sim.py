@@ -14,6 +14,7 @@ positions, normals and colours; :func:`read_labelled_ply` reads everything back.
 """
 
 import io
+import zipfile
 from pathlib import Path
 from typing import NamedTuple
 
@@ -22,7 +23,7 @@ import torch
 
 from bishtorch.data.dataset import ObjectDataset, stratified_folds
 from bishtorch.data.procedural import make_object
-from bishtorch.errors import InputError
+from bishtorch.errors import FileFormatError, InputError
 from bishtorch.io.ply import PlyFormatError, check_ply_body, read_ply_header
 from bishtorch.provenance import read_json, write_bytes
 from bishtorch.structures import LabeledMesh, SurfelCloud
@@ -119,12 +120,19 @@ def read_scene_map(path: str | Path) -> SceneMap:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    with np.load(path, allow_pickle=False) as z:
-        if not {"points", "radii"} <= set(z.files):
-            raise ValueError(f"{path}: a scene map needs 'points' and 'radii', has {sorted(z.files)}")
-        pts, rad = z["points"], z["radii"]
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not {"points", "radii"} <= set(z.files):
+                raise FileFormatError(f"{path}: a scene map needs 'points' and 'radii', has {sorted(z.files)}")
+            pts, rad = z["points"], z["radii"]
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        if isinstance(e, FileFormatError):
+            raise
+        raise FileFormatError(f"{path}: not a readable scene map ({e})") from None
     if pts.ndim != 2 or pts.shape[1] != 3 or rad.shape != (pts.shape[0],):
-        raise ValueError(f"{path}: points {pts.shape} and radii {rad.shape} do not fit ([N, 3] and [N])")
+        raise FileFormatError(f"{path}: points {pts.shape} and radii {rad.shape} do not fit ([N, 3] and [N])")
+    if not (np.isfinite(pts).all() and np.isfinite(rad).all()):
+        raise FileFormatError(f"{path}: the map's points or radii are NaN or infinite")
     return SceneMap(torch.from_numpy(pts.copy()), torch.from_numpy(rad.copy()))
 
 

@@ -102,9 +102,11 @@ def check_ply_body(data: bytes, head: PlyHeader, path: str | Path = "<bytes>") -
         if len(rows) != want:
             _fail(path, f"the header announces {want} rows, the body has {len(rows)}")
         try:
-            np.array(b" ".join(rows).split(), dtype=np.float64)
+            values = np.array(b" ".join(rows).split(), dtype=np.float64)
         except ValueError:
             _fail(path, "the body holds values that are not numbers")
+        if not np.isfinite(values).all():
+            _fail(path, f"the body holds {int((~np.isfinite(values)).sum())} NaN or infinite values")
         return
     order = FORMATS[head.format]
     sizes = [e.dtype(order) for e in head.elements]

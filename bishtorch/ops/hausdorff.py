@@ -24,6 +24,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_tensor
+
 BIG = 32767
 """Sentinel distance for a pair involving an empty row (and "no foreground" in distance transforms).
 It fits int16 and exceeds every real distance (``<= W - 1``)."""
@@ -122,8 +124,9 @@ def row_distance(a: Tensor, b: Tensor) -> Tensor:
         >>> int(row_distance(a, b))
         11
     """
-    a = torch.as_tensor(a)
-    b = torch.as_tensor(b, device=a.device)
+    dims: dict = {}
+    a = check_tensor("a", a, ("*", "W"), "bool", dims=dims)
+    b = check_tensor("b", b, ("*", "W"), "bool", dims=dims).to(a.device)
     return feature_distance(row_features(a), row_features(b))
 
 

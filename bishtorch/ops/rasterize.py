@@ -50,11 +50,15 @@ first, and later layers skip surfels that a max-pyramid of the z-buffer proves h
 
 import functools
 import importlib.util
+import math
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import torch
 from torch import Tensor
+
+from bishtorch.checks import check_int_arg, check_range, check_same_device, check_tensor
+from bishtorch.errors import InputError
 
 __all__ = ["rasterize_surfels", "label_images", "silhouettes"]
 
@@ -190,14 +194,22 @@ def rasterize_surfels(
         >>> idx.shape, int((idx[0, 0] == 0).sum())
         (torch.Size([1, 2, 32, 32]), 12)
     """
+    dims: dict = {}
+    check_tensor("points", points, ("B", "N", 3), "float", True, dims)
+    check_tensor("normals", normals, ("B", "N", 3), "float", True, dims)
+    check_tensor("radii", radii, ("B", "N"), "float", True, dims, low=0)
+    check_tensor("lengths", lengths, ("B",), "int", dims=dims, low=0, high=dims["N"])
+    check_tensor("world_to_cam", world_to_cam, ("B", "V", 4, 4), "float", True, dims)
+    check_same_device(dict(points=points, normals=normals, radii=radii, lengths=lengths, world_to_cam=world_to_cam))
+    check_int_arg("image_size", image_size, 1)
+    if not (isinstance(focal, int | float) and math.isfinite(focal) and focal > 0):
+        raise InputError(f"focal: expected a finite number > 0, got {focal!r}")
     B, N, _ = points.shape
     V = world_to_cam.shape[1]
     H = W = int(image_size)
     T, dev = points.dtype, points.device
-    if not T.is_floating_point:
-        raise TypeError("points must be floating point")
     if backend not in ("auto", "torch", "numba"):
-        raise ValueError(f"unknown backend {backend!r} (expected 'auto', 'torch' or 'numba')")
+        raise InputError(f"unknown backend {backend!r} (expected 'auto', 'torch' or 'numba')")
     numba_ok = T in (torch.float32, torch.float64)
     if backend == "numba" and not numba_ok:
         raise TypeError(f"the numba backend needs float32 or float64 points, not {T}")
@@ -529,6 +541,10 @@ def label_images(index: Tensor, labels: Tensor) -> Tensor:
     Returns:
         ``[B, V, H, W]`` int64 labels, ``-1`` where ``index < 0``.
     """
+    dims: dict = {}
+    check_tensor("labels", labels, ("B", "N"), "int", dims=dims)
+    check_tensor("index", index, ("B", *torch.as_tensor(index).shape[1:]), "int", dims=dims)
+    check_range("index", index, -1, dims["N"] - 1)
     B = index.shape[0]
     flat = index.reshape(B, -1)
     lab = labels.gather(1, flat.clamp_min(0))

@@ -26,6 +26,9 @@ match") and two of them still add without overflow.
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_tensor
+from bishtorch.errors import InputError
+
 INF_COST = 1 << 40
 """Integer stand-in for ``+inf`` (larger than any real DP cost, ``<= K_t * (W - 1)``)."""
 MODES = ("fidelity", "clean")
@@ -33,7 +36,7 @@ MODES = ("fidelity", "clean")
 
 def _check_mode(mode: str) -> None:
     if mode not in MODES:
-        raise ValueError(f"slab_dp: mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"slab_dp: mode must be one of {MODES}, got {mode!r}")
 
 
 def slab_dp_table(C: Tensor) -> Tensor:
@@ -90,7 +93,7 @@ def slab_dp(C: Tensor, m, n, mode: str = "fidelity") -> Tensor:
         5
     """
     _check_mode(mode)
-    C = torch.as_tensor(C)
+    C = check_tensor("C", C, ("*", "Kt", "Kd"), "int")
     lead = C.shape[:-2]
     m = torch.as_tensor(m, device=C.device).to(torch.int64).expand(lead)
     n = torch.as_tensor(n, device=C.device).to(torch.int64).expand(lead)

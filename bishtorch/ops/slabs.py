@@ -41,6 +41,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
 from bishtorch.ops._slab_merge import _cut_batch
 from bishtorch.structures import Slabs
 
@@ -85,7 +87,7 @@ class SlabsHV(NamedTuple):
 def _check(mode: str, backend: str) -> bool:
     """Validate ``mode`` and ``backend``; whether the numba kernel runs."""
     if mode not in MODES:
-        raise ValueError(f"cut_slabs: mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"cut_slabs: mode must be one of {MODES}, got {mode!r}")
     if backend not in BACKENDS:
         raise ValueError(f"cut_slabs: backend must be one of {BACKENDS}, got {backend!r}")
     return backend == "numba" or (backend == "auto" and HAVE_NUMBA)
@@ -129,9 +131,14 @@ def _cut_python(sil: np.ndarray, K: int, mode: str, min_lines: int, transpose: b
     return n, se, line
 
 
-def _as_numpy(sil) -> tuple[np.ndarray, tuple]:
-    """``sil [*, H, W]`` (numpy or torch, any device) -> bool CPU numpy ``[N, H, W]`` and the leading dims."""
-    t = torch.as_tensor(sil)
+def _as_numpy(sil, K: int, min_lines: int) -> tuple[np.ndarray, tuple]:
+    """``sil [*, H, W]`` (numpy or torch, any device) -> bool CPU numpy ``[N, H, W]`` and the leading dims; the
+    door's checks (bool or 0 / 1 silhouettes of at least two dims, ``K >= 1``, ``min_lines >= 0``)."""
+    t = check_tensor("sil", sil, ("*", "H", "W"), "bool")
+    if 0 in t.shape[-2:]:
+        raise InputError(f"sil: expected images of at least 1 x 1 pixels, got shape {list(t.shape)}")
+    check_int_arg("K", K, 1)
+    check_int_arg("min_lines", min_lines, 0)
     lead, (H, W) = t.shape[:-2], t.shape[-2:]
     return np.ascontiguousarray(t.reshape(-1, H, W).to(device="cpu", dtype=torch.bool).numpy()), lead
 
@@ -168,7 +175,7 @@ def cut_slabs(sil, K: int, mode: str = "fidelity", min_lines: int = MIN_LINES, b
         (torch.Size([]), torch.Size([5]), torch.Size([5, 64]))
     """
     numba = _check(mode, backend)
-    arr, lead = _as_numpy(sil)
+    arr, lead = _as_numpy(sil, K, min_lines)
     return _cut(arr, K, mode, min_lines, numba, False, lead, _device(sil))
 
 
@@ -182,6 +189,6 @@ def cut_slabs_hv(sil, K: int, mode: str = "fidelity", min_lines: int = MIN_LINES
         code stores the vertical lines flipped; no distance or boundary depends on that).
     """
     numba = _check(mode, backend)
-    arr, lead = _as_numpy(sil)
+    arr, lead = _as_numpy(sil, K, min_lines)
     device = _device(sil)
     return SlabsHV(*(_cut(arr, K, mode, min_lines, numba, tr, lead, device) for tr in (False, True)))

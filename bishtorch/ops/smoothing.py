@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
+
 MODES = ("fidelity", "clean")
 LOG11 = 0.04139268515822508  # log10(1.1)
 
@@ -41,6 +43,8 @@ def knn_graph(points: Tensor, k: int = 50, chunk: int = 1024) -> KnnGraph:
         k: neighbours per point (clamped to ``N``).
         chunk: query rows per block of the brute-force path (memory ``chunk x N``).
     """
+    check_tensor("points", points, ("N", 3), "float", True)
+    check_int_arg("k", k, 1)
     N = points.shape[0]
     k = min(k, N)
     if points.device.type == "cpu" and N > 0:

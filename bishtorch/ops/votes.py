@@ -18,6 +18,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
 from bishtorch.ops._backend import to_numpy, use_numba
 
 MODES = ("fidelity", "clean")
@@ -132,6 +133,8 @@ def nearest_index(query: Tensor, ref: Tensor, chunk: int = 2048, candidates: int
     exactly as the brute force does; a query whose farthest candidate is not clearly farther than the nearest
     (a possible tie outside the candidates) falls back to the brute force. Same result, O(Q log M).
     """
+    check_tensor("query", query, ("Q", 3), "float", True)
+    check_tensor("ref", ref, ("R", 3), "float", True)
     if query.device.type == "cpu" and query.shape[0] > 0 and ref.shape[0] > candidates:
         from scipy.spatial import cKDTree
 
@@ -198,6 +201,12 @@ def vote_labels(
     Returns:
         ``(point_labels [N] int64, votes, voted [N] bool)``.
     """
+    check_tensor("points", points, ("N", 3), "float", True)
+    check_int_arg("num_labels", num_labels, 1)
+    dims: dict = {}
+    check_tensor("index", index, ("*", "H", "W"), "int", dims=dims, low=-1, high=points.shape[0] - 1)
+    check_tensor("labels", labels, ("*", "H", "W"), "int", dims=dims, low=-1, high=num_labels - 1)
+    check_tensor("weights", weights, ("*", "H", "W"), "float", True, dims=dims)
     v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode, backend)
     lab, voted = argmax_votes(v)
     return fill_unvoted(points, lab, voted), v, voted

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from bishtorch.checks import as_tensor, check_at_least, check_choice, check_integer, check_range, check_shape
+from bishtorch.checks import check_at_least, check_choice, check_shape, check_tensor
 from bishtorch.errors import InputError
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slab_dp import INF_COST
@@ -136,12 +136,9 @@ class BishSegmenter:
         """The view mask at the door: ``[V]`` or ``[B, V]`` of bools (or 0 / 1), ``V`` the settings' views."""
         if views is None:
             return None
-        views = as_tensor("views", views)
         V = len(view_angles(self.cfg.views))
+        views = check_tensor("views", views, None, "bool")
         check_shape("views", views, (V,) if views.dim() == 1 else (B, V))
-        if views.dtype != torch.bool:
-            check_integer("views", views)
-            check_range("views", views, 0, 1)
         return views.bool()
 
     def test_views(self, index: Tensor, slabs_h, slabs_v, views: Tensor | None = None) -> TestViews:

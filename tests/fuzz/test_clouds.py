@@ -1,8 +1,9 @@
-"""Bad input at the doors: every case ends as a named project error (:mod:`bishtorch.errors`) whose message
+"""Fuzz, clouds and meshes: every bad input ends as a named project error (:mod:`bishtorch.errors`) whose message
 names the argument or file, never as an exception from deep inside torch or numpy, and never silently.
 
-Families so far: surfel clouds (``SurfelCloud``), OFF meshes (``parse_off``), meshes without surface
-(``mesh_to_surfels``). Generated cases (hypothesis, up to 40 examples per generated test) plus hand-picked ones.
+Surfel clouds (``SurfelCloud``, ``check_clouds``), OFF meshes (``parse_off``, family "files"), meshes without
+surface (``mesh_to_surfels``). Generated cases (hypothesis, up to 40 examples per generated test) plus hand-picked
+ones; counted per family and class (:mod:`tests.fuzz.counting`).
 """
 
 import numpy as np
@@ -15,7 +16,8 @@ from bishtorch.checks import check_shape
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
 from bishtorch.errors import BishtorchError, FileFormatError, InputError, InputTypeError
 from bishtorch.io.mesh_files import MeshFormatError, parse_off
-from bishtorch.structures import LabeledMesh, SurfelCloud
+from bishtorch.structures import LabeledMesh, SurfelCloud, check_clouds
+from tests.fuzz.counting import expect
 
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -37,14 +39,14 @@ class TestCloudDoor:
     @given(field=st.sampled_from(["points", "normals"]),
            shape=st.lists(st.integers(0, 6), min_size=1, max_size=3).filter(lambda s: s != [5, 3]))
     def test_wrong_vector_shapes(self, field, shape):
-        with pytest.raises(InputError, match=r"SurfelCloud 'c'\.(points|normals): expected shape"):
+        with expect("clouds", InputError, match=r"SurfelCloud 'c'\.(points|normals): expected shape"):
             _cloud(**{field: torch.zeros(shape)})
 
     @FAST
     @given(field=st.sampled_from(["radii", "labels"]), n=st.integers(0, 9).filter(lambda n: n != 5))
     def test_wrong_lengths(self, field, n):
         dtype = torch.long if field == "labels" else torch.float32
-        with pytest.raises(InputError, match=rf"{field}: expected shape \[N=5\], got \[{n}\]"):
+        with expect("clouds", InputError, match=rf"{field}: expected shape \[N=5\], got \[{n}\]"):
             _cloud(**{field: torch.zeros(n, dtype=dtype)})
 
     @pytest.mark.parametrize("field", ["points", "normals", "radii"])
@@ -53,7 +55,7 @@ class TestCloudDoor:
         c = _cloud()
         t = getattr(c, field).clone()
         t.view(-1)[1] = bad
-        with pytest.raises(InputError, match=rf"{field}: 1 of \d+ values are NaN or infinite"):
+        with expect("clouds", InputError, match=rf"{field}: 1 of \d+ values are NaN or infinite"):
             _cloud(**{field: t})
 
     @pytest.mark.parametrize("field,value,cls,match", [
@@ -67,7 +69,7 @@ class TestCloudDoor:
         ("labels", torch.tensor([0, -2, 0, 0, 0]), InputError, r"labels: values must lie in \[-1, 1\]"),
     ])
     def test_wrong_types_and_ranges(self, field, value, cls, match):
-        with pytest.raises(cls, match=match):
+        with expect("clouds", cls, match=match):
             _cloud(**{field: value})
 
     def test_errors_are_project_errors_and_standard_ones(self):
@@ -79,6 +81,44 @@ class TestCloudDoor:
             _cloud(labels=torch.zeros(5))
 
 
+class TestCloudList:
+    """``check_clouds``: the door of every function taking clouds (bank, segmenter, batch)."""
+
+    @pytest.mark.parametrize("clouds,cls,match", [
+        (None, InputTypeError, "expected a SurfelCloud or a list"),
+        ("cup", InputTypeError, "expected a SurfelCloud or a list"),
+        ([], InputError, "expected at least one cloud"),
+        ([torch.zeros(5, 3)], InputTypeError, r"clouds\[0\]: expected a SurfelCloud, got Tensor"),
+        ((_cloud(), np.zeros((5, 3))), InputTypeError, r"clouds\[1\]: expected a SurfelCloud, got ndarray"),
+    ])
+    def test_not_clouds(self, clouds, cls, match):
+        with expect("clouds", cls, match=match):
+            check_clouds("clouds", clouds)
+
+    @FAST
+    @given(field=st.sampled_from(["points", "normals", "radii", "labels"]),
+           n=st.integers(0, 8).filter(lambda n: n != 5))
+    def test_field_replaced_after_construction(self, field, n):
+        c = _cloud()
+        setattr(c, field, torch.zeros((n, 3) if field in ("points", "normals") else (n,),
+                                      dtype=torch.long if field == "labels" else torch.float32))
+        with expect("clouds", InputError, match=r"SurfelCloud 'c'\.\w+: expected shape"):
+            check_clouds("clouds", [c])
+        if field == "labels":                      # labels are not needed to predict: that door lets them pass
+            assert check_clouds("clouds", [c], labels=False)[0] is c
+
+    @pytest.mark.parametrize("labels,match", [([0, 0, 5, 0, 0], r"\[-1, 1\]"), ([0, -3, 0, 0, 0], r"\[-1, 1\]")])
+    def test_labels_outside_the_table_after_construction(self, labels, match):
+        c = _cloud()
+        c.labels = torch.tensor(labels)
+        with expect("clouds", InputError, match=match):
+            check_clouds("clouds", c)
+
+    def test_too_few_points(self):
+        with expect("clouds", InputError, match=r"clouds\[0\] \(c\): expected at least 10 points, got 5"):
+            check_clouds("clouds", _cloud(), min_points=10)
+
+
 class TestShapeCheck:
     @FAST
     @given(lead=st.lists(st.integers(1, 3), max_size=3), n=st.integers(1, 5))
@@ -86,7 +126,7 @@ class TestShapeCheck:
         dims = {}
         check_shape("x", torch.zeros(*lead, n, 3), ("*", "N", 3), dims)
         assert dims["N"] == n
-        with pytest.raises(InputError, match=rf"y: expected shape \[N={n}\]"):
+        with expect("clouds", InputError, match=rf"y: expected shape \[N={n}\]"):
             check_shape("y", torch.zeros(n + 1), ("N",), dims)
 
 
@@ -109,7 +149,7 @@ class TestOffDoor:
         ("OFF\n0 0 0\n", "empty mesh"),
     ])
     def test_rejected_with_the_file_named(self, text, match):
-        with pytest.raises(MeshFormatError, match=match) as e:
+        with expect("files", MeshFormatError, match=match) as e:
             parse_off(text, path="bad.off")
         assert str(e.value).startswith("bad.off: ") and isinstance(e.value, FileFormatError)
 
@@ -129,5 +169,5 @@ def test_zero_area_mesh_is_not_sampled():
     mesh = LabeledMesh("flat", "cup", np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.0]]), np.array([[0, 1, 2]]),
                        np.array([0]), ("body",), source="flat.off")
     for method in ("vertices", "sample"):
-        with pytest.raises(InputError, match="flat.off: every face has zero area"):
+        with expect("files", InputError, match="flat.off: every face has zero area"):
             mesh_to_surfels(mesh, SurfelCfg(method=method))
