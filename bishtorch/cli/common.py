@@ -32,7 +32,7 @@ def is_config_error(e: BaseException) -> bool:
 def is_input_error(e: BaseException, errors: Sequence[type[BaseException]] = ()) -> bool:
     """An error of the input, reported in one line: a bad setting (:func:`is_config_error`), any project error
     (:class:`~bishtorch.errors.BishtorchError`), a missing file or one of ``errors``."""
-    return is_config_error(e) or isinstance(e, BishtorchError | FileNotFoundError | tuple(errors))
+    return is_config_error(e) or isinstance(e, (BishtorchError, FileNotFoundError, *errors))
 
 
 def debug() -> bool:

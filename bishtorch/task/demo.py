@@ -90,7 +90,6 @@ def run_demo(data: DataCfg, seg_cfg: SegmenterCfg, out_dir: str | Path, device: 
         ConfigError: no object named ``holdout``, a bad scan path or scene objects.
     """
     out = os.path.abspath(out_dir)
-    os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
     dataset = ObjectDataset.from_cfg(data, progress=True)
     names = dataset.names
@@ -124,6 +123,7 @@ def run_demo(data: DataCfg, seg_cfg: SegmenterCfg, out_dir: str | Path, device: 
     gt = label_images(test.index, cloud.labels[None])[0]           # [V, H, W]
     predicted = label_images(test.index, pred.labels[None])[0]
     ncols = 8 if index.shape[0] % 8 == 0 else 6
+    os.makedirs(out, exist_ok=True)                                # only now: a failure before writes nothing
     sil_png = viz.write_png(os.path.join(out, "silhouettes.png"), viz.put_title(
         viz.image_grid(viz.silhouette_image(index.cpu().numpy() >= 0), ncols), f"{holdout}: silhouettes"))
     lab_png = viz.write_png(os.path.join(out, "labels.png"), viz.put_title(

@@ -4,6 +4,7 @@ import json
 import os
 
 from tests.fuzz.counting import COUNTS
+from tests.scene.test_recording import good, scan  # noqa: F401  (the recordings' fixtures)
 
 
 def pytest_terminal_summary(terminalreporter):

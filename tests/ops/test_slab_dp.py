@@ -96,3 +96,20 @@ class TestBacktrackBatch:
         assert slab_dp_backtrack_batch(torch.zeros(2, 3, 2, dtype=torch.long), 0, 2).tolist() == [[[-1, -1]]] * 2
         assert slab_dp_backtrack_batch(torch.zeros(2, 0, 5, dtype=torch.long), 0, 0).shape == (2, 1, 2)
         assert slab_dp_backtrack_batch(torch.zeros(0, 4, 5, dtype=torch.long), 1, 1).shape == (0, 1, 2)
+
+
+@pytest.mark.parametrize("C,want", [
+    # T[1][0] = 5 = T[1][1]: the tie at (2, 1) keeps bank slab 1 (step to (1, 1)), not the diagonal to (1, 0)
+    ([[0, 9], [5, 5], [7, 3]], [(2, 1), (1, 1), (0, 0)]),
+    # no tie (T[1][0] = 4 < T[1][1] = 5): the walk leaves the bank slab
+    ([[0, 9], [4, 5], [7, 3]], [(2, 1), (1, 0), (0, 0)]),
+    # two ties in a row (m = 4, n = 2): both keep bank slab 1
+    ([[0, 9], [5, 5], [0, 0], [7, 3]], [(3, 1), (2, 1), (1, 1), (0, 0)]),
+])
+def test_backtrack_tie_order_pinned(C, want):
+    """Spec section 6.2: on a tie ``T[i-1][j] == T[i-1][j-1]`` the released code's back-pointer keeps the same
+    dataset slab ``(i-1, j)``; pinned on constructed tables (the batched walk and the naive twin)."""
+    C = torch.tensor(C)
+    m, n = C.shape
+    assert slab_dp_backtrack(C, m, n) == want == slab_dp_backtrack_naive(C.tolist(), m, n)
+    assert int(slab_dp(C, m, n)) == slab_dp_naive(C.tolist(), m, n)
