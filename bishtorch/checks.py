@@ -14,7 +14,9 @@ Example:
     bishtorch.errors.InputError: labels: expected shape [N=5], got [4]
 """
 
-from collections.abc import Sequence
+import contextvars
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -24,7 +26,7 @@ from bishtorch.errors import ConfigError, InputError, InputTypeError
 
 __all__ = ["as_tensor", "check_shape", "check_floating", "check_integer", "check_finite", "check_same_device",
            "check_range", "check_setting", "check_choice", "check_at_least", "check_positive", "check_tensor",
-           "check_int_arg"]
+           "check_int_arg", "trusted"]
 
 
 def _fmt(shape: Sequence, dims: dict) -> str:
@@ -133,6 +135,20 @@ def check_positive(cfg, *keys: str) -> None:
 
 
 _KINDS = {"float": check_floating, "int": check_integer}
+_TRUSTED = contextvars.ContextVar("bishtorch_checks_trusted", default=False)
+
+
+@contextmanager
+def trusted() -> Iterator[None]:
+    """Inside the block :func:`check_tensor` skips its value scans (finite values, ranges) and checks shapes and
+    dtypes only: for the pipeline's own calls of a kernel on data it produced from inputs validated at its door.
+    Measured on this project's 2-core CPU (busy): a finite or range scan of the ``[40, 256, 256]`` per-cloud
+    images costs 10-50 ms against about 190 ms of segmenting the cloud; a shape / dtype check is ~microseconds."""
+    token = _TRUSTED.set(True)
+    try:
+        yield
+    finally:
+        _TRUSTED.reset(token)
 
 
 def check_tensor(name: str, x, shape: Sequence | None = None, kind: str | None = None, finite: bool = False,
@@ -143,15 +159,17 @@ def check_tensor(name: str, x, shape: Sequence | None = None, kind: str | None =
     x = as_tensor(name, x)
     if shape is not None:
         check_shape(name, x, shape, dims)
+    scan = not _TRUSTED.get()
     if kind == "bool":
         if x.dtype != torch.bool:
             check_integer(name, x)
-            check_range(name, x, 0, 1)
+            if scan:
+                check_range(name, x, 0, 1)
     elif kind is not None:
         _KINDS[kind](name, x)
-    if finite:
+    if finite and scan:
         check_finite(name, x)
-    if low is not None or high is not None:
+    if (low is not None or high is not None) and scan:
         check_range(name, x, low, high)
     return x
 

@@ -206,6 +206,25 @@ class Slabs(NamedTuple):
     line: Tensor
 
 
+def check_slabs(name: str, slabs, dims: dict | None = None) -> Slabs:
+    """``slabs`` (:class:`Slabs`, or prepared slabs: their ``.slabs``) with consistent fields ``n [*]``, ``start /
+    end / rep / height [*, K]`` int64 and ``line [*, K, W]`` bool (``W`` bound in ``dims`` when given, so that two
+    slab sets can be required to share it); shape and dtype only (no value scan)."""
+    slabs = getattr(slabs, "slabs", slabs)
+    if not isinstance(slabs, Slabs):
+        raise InputTypeError(f"{name}: expected Slabs (bishtorch.ops.slabs.cut_slabs), got {type(slabs).__name__}")
+    dims = {} if dims is None else dims
+    own = {k: v for k, v in dims.items() if k == "W"}
+    for f in ("start", "end", "rep", "height"):
+        check_shape(f"{name}.{f}", getattr(slabs, f), (*slabs.n.shape, "K"), own)
+        check_integer(f"{name}.{f}", getattr(slabs, f))
+    check_shape(f"{name}.line", slabs.line, (*slabs.n.shape, "K", "W"), own)
+    if slabs.line.dtype != torch.bool:
+        raise InputTypeError(f"{name}.line: expected a bool tensor, got dtype {slabs.line.dtype}")
+    dims["W"] = own["W"]
+    return slabs
+
+
 def concat_slabs(parts: "list[Slabs]") -> Slabs:
     """Concatenate slabs of several image batches along the leading axis."""
     return Slabs(*(torch.cat(ts, 0) for ts in zip(*parts, strict=True)))

@@ -23,6 +23,7 @@ import os
 import platform
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,7 @@ from baselines.pointnet.transfer import build_source, load_trunk, pretrain
 from bishtorch.config.convert import to_dict
 from bishtorch.data.dataset import ObjectDataset
 from bishtorch.eval.summary import write_summary
-from bishtorch.provenance import git_commit, metadata, write_bytes, write_json
+from bishtorch.provenance import git_commit, metadata, read_json, write_bytes, write_json
 
 log = logging.getLogger(__name__)
 
@@ -234,12 +235,18 @@ def _fold_trainer(cfg: TrainRunCfg, source, fold, r: int, k: int, task: str, ini
 
 
 def _done_fold(fdir: Path, key: str) -> dict | None:
-    """A finished fold's ``metrics.json`` entry when its key matches and its predictions exist."""
-    mfile = fdir / "metrics.json"
-    done = json.loads(mfile.read_text()) if mfile.is_file() else None
-    if done is not None and done.get("key") == key and (fdir / "predictions.npz").is_file():
-        return done
-    return None
+    """A finished fold's ``metrics.json`` entry when its key matches and its predictions exist and read; a torn
+    or damaged one is named in the log and the fold is run again."""
+    mfile, pfile = fdir / "metrics.json", fdir / "predictions.npz"
+    if not (mfile.is_file() and pfile.is_file()):
+        return None
+    try:
+        done = read_json(mfile)
+        _load_predictions(pfile)
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as e:   # FileFormatError is a ValueError
+        log.warning("%s: a damaged finished fold, run again (%s)", fdir, e)
+        return None
+    return done if isinstance(done, dict) and done.get("key") == key else None
 
 
 def _worker_cfg(cfg: TrainRunCfg) -> TrainRunCfg:

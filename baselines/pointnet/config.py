@@ -92,9 +92,9 @@ class TrainCfg:
     checkpoint_every: int = 1
 
     def __post_init__(self):
-        check_at_least(self, 1, "epochs", "batch_size", "num_points", "eval_batch_size", "eval_points",
-                       "checkpoint_every", "patience")
-        check_at_least(self, 0, "num_workers", "plot_every", "lr_min", "weight_decay")
+        check_at_least(self, 1, "batch_size", "num_points", "eval_batch_size", "eval_points", "checkpoint_every",
+                       "patience")
+        check_at_least(self, 0, "epochs", "num_workers", "plot_every", "lr_min", "weight_decay")   # 0: the init
         check_positive(self, "lr", "lr_decay_epochs", "lr_decay_rate", "lr_decay_step_samples")
         check_setting("val_fraction", self.val_fraction, 0 <= self.val_fraction < 1, "a number in [0, 1)")
         check_device_name(self.device)

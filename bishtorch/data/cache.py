@@ -5,6 +5,7 @@ run never leaves a half-written entry; a corrupt entry is dropped and recomputed
 """
 
 import hashlib
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +51,8 @@ class SurfelCache:
                     return SurfelCloud(mesh.name, mesh.category, torch.from_numpy(z["points"]),
                                        torch.from_numpy(z["normals"]), torch.from_numpy(z["radii"]),
                                        torch.from_numpy(z["labels"]), mesh.label_names)
-            except (OSError, KeyError, ValueError):
-                path.unlink(missing_ok=True)                   # corrupt entry: recompute
+            except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+                path.unlink(missing_ok=True)                   # corrupt entry (zip CRC, arrays, values): recompute
         cloud = mesh_to_surfels(mesh, cfg)
         atomic_save_npz(path, points=cloud.points.numpy(), normals=cloud.normals.numpy(),
                         radii=cloud.radii.numpy(), labels=cloud.labels.numpy())

@@ -23,10 +23,11 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_shape
 from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.hausdorff import BIG, RowFeatures, row_features
 from bishtorch.ops.slabs import HV, SlabsHV
-from bishtorch.structures import Slabs
+from bishtorch.structures import Slabs, check_slabs
 
 MODES = ("fidelity", "clean")
 
@@ -53,6 +54,10 @@ def slab_cost_matrix(test: Slabs, data: Slabs, backend: str = "auto") -> Tensor:
             faster than a select on CPU), ``"numba"`` (:mod:`bishtorch.ops._confidence_cpu`) or ``"auto"`` (numba
             for CPU tensors when it is installed). The same distances.
     """
+    dims: dict = {}
+    check_slabs("test", test, dims)
+    check_slabs("data", data, dims)
+    check_shape("data.n", data.n, test.n.shape)
     if use_numba(backend, test.line.device):
         from bishtorch.ops._confidence_cpu import slab_costs
 

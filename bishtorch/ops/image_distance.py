@@ -26,7 +26,7 @@ from bishtorch.ops.hausdorff import (
     run_queries,
 )
 from bishtorch.ops.slab_dp import slab_dp
-from bishtorch.structures import Slabs
+from bishtorch.structures import Slabs, check_slabs
 
 
 class ImageDistance(NamedTuple):
@@ -62,6 +62,7 @@ def prepare_slabs(slabs: Slabs) -> PreparedSlabs:
     """Precompute features, range-maximum tables and run look-ups of the lines of ``slabs [N, K]``."""
     if isinstance(slabs, PreparedSlabs):
         return slabs
+    check_slabs("slabs", slabs)
     lines = slabs.line.reshape(-1, slabs.line.shape[-1])  # [N*K, W]
     valid = torch.nonzero(lines[:, 1:-1].any(1)).squeeze(1)
     feats = row_features(lines[valid])  # [V, W]
@@ -150,7 +151,10 @@ def image_distance(test_h, test_v, bank_h, bank_v, mode: str = "fidelity", max_b
         :class:`ImageDistance` with ``D, D_h, D_v`` int64 ``[T, M]``.
     """
     out = []
-    for test, bank in ((test_h, bank_h), (test_v, bank_v)):
+    for d, (test, bank) in zip("hv", ((test_h, bank_h), (test_v, bank_v)), strict=True):
+        dims: dict = {}
+        check_slabs(f"test_{d}", test, dims)
+        check_slabs(f"bank_{d}", bank, dims)                   # the same image width
         pt, pb = prepare_slabs(test), prepare_slabs(bank)
         (T, Kt), (M, Kd) = pt.slabs.start.shape, pb.slabs.start.shape
         step = _chunk_size(T, M, Kt, Kd, max_bytes)

@@ -57,7 +57,7 @@ from concurrent.futures import ThreadPoolExecutor
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_int_arg, check_range, check_same_device, check_tensor
+from bishtorch.checks import check_int_arg, check_same_device, check_tensor
 from bishtorch.errors import InputError
 
 __all__ = ["rasterize_surfels", "label_images", "silhouettes"]
@@ -543,8 +543,8 @@ def label_images(index: Tensor, labels: Tensor) -> Tensor:
     """
     dims: dict = {}
     check_tensor("labels", labels, ("B", "N"), "int", dims=dims)
-    check_tensor("index", index, ("B", *torch.as_tensor(index).shape[1:]), "int", dims=dims)
-    check_range("index", index, -1, dims["N"] - 1)
+    check_tensor("index", index, ("B", *torch.as_tensor(index).shape[1:]), "int", dims=dims, low=-1,
+                 high=dims["N"] - 1)
     B = index.shape[0]
     flat = index.reshape(B, -1)
     lab = labels.gather(1, flat.clamp_min(0))

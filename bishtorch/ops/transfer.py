@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_tensor
+from bishtorch.errors import InputError
 from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.slabs import HV, SlabsHV
 from bishtorch.structures import Slabs
@@ -52,7 +54,7 @@ class PixelMap(NamedTuple):
 
 def _check_mode(mode: str) -> None:
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
 
 
 def pairs_to_tensor(pair_lists: "list[list[tuple[int, int]]]", device=None) -> Tensor:
@@ -305,6 +307,9 @@ def transfer_labels(
         covered by any block ("white").
     """
     _check_mode(mode)
+    dims: dict = {}
+    check_tensor("test_sil", test_sil, ("V", "H", "W"), "bool", dims=dims)
+    check_tensor("data_lab", data_lab, ("V", "H", "W"), "int", dims=dims)
     V, H, W = test_sil.shape
     device = test_sil.device
     ii, jj = pmap.rowmap, pmap.colmap  # [V, H], [V, W]

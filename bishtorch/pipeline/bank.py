@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from bishtorch.checks import check_at_least, check_choice
+from bishtorch.checks import check_at_least, check_choice, trusted
 from bishtorch.device import synchronize
 from bishtorch.errors import ChecksumError, FileFormatError, InputError
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
@@ -89,7 +89,8 @@ def render_bank_views(clouds: list[SurfelCloud], views: ViewsCfg, render: Render
         index = render_views(batch, views, render).index                                # [b, V, H, W]
         synchronize(index.device)
         render_s = time.perf_counter() - t0
-        lab = label_images(index, batch.labels).flatten(0, 1).to(torch.int8)
+        with trusted():                               # the index images just rendered from the batch
+            lab = label_images(index, batch.labels).flatten(0, 1).to(torch.int8)
         h, v = cut_slabs_hv(lab >= 0, cfg.k_data, cfg.mode)
         yield BankChunk(part, index, lab, h, v, render_s)
         bar.update(len(part))

@@ -3,6 +3,8 @@
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_choice, check_int_arg, check_tensor
+from bishtorch.errors import InputTypeError
 from bishtorch.ops.confidence import slab_cost_matrix
 from bishtorch.ops.slab_dp import slab_dp, slab_dp_backtrack_batch
 from bishtorch.structures import Slabs
@@ -10,6 +12,9 @@ from bishtorch.structures import Slabs
 
 def select_slabs(slabs: Slabs, idx: Tensor) -> Slabs:
     """Slabs of the images ``idx`` (``[*]`` indices into the leading axis)."""
+    if not isinstance(slabs, Slabs):
+        raise InputTypeError(f"slabs: expected Slabs, got {type(slabs).__name__}")
+    check_tensor("idx", idx, None, "int", low=-len(slabs.n), high=len(slabs.n) - 1)
     return Slabs(*(t[idx] for t in slabs))
 
 
@@ -23,7 +28,10 @@ def argmin_first(D: Tensor, rank: Tensor | None = None) -> Tensor:
     Returns:
         ``[*]`` int64 indices.
     """
+    check_tensor("D", D, ("*", "M"), "int")
     M = D.shape[-1]
+    if rank is not None:
+        check_tensor("rank", rank, (M,), "int")
     r = torch.arange(M, device=D.device) if rank is None else rank.to(D.device).long()
     return (D.long() * M + r).argmin(-1)
 
@@ -64,8 +72,11 @@ def category_scores(D: Tensor, category_of_image: Tensor, num_categories: int,
     Returns:
         ``[B, C]`` float64 scores (smaller is better; ``inf`` for a category without images).
     """
-    if variant not in ("released", "symmetric"):
-        raise ValueError(f"categorization variant must be 'released' or 'symmetric', got {variant!r}")
+    check_choice("categorization variant", variant, ("released", "symmetric"))
+    dims: dict = {}
+    check_tensor("D", D, ("B", "V", "P"), dims=dims)
+    check_int_arg("num_categories", num_categories, 1)
+    check_tensor("category_of_image", category_of_image, (dims["P"],), "int", low=0, high=num_categories - 1)
     B, V, P = D.shape
     d = D.to(torch.float64)
     inf = torch.full((B, V, num_categories), float("inf"), dtype=torch.float64, device=D.device)

@@ -9,6 +9,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
+
 
 def object_distance_matrix(view_dist: Tensor, object_of_image: Tensor, num_objects: int) -> Tensor:
     """Symmetrised object-to-object distance from an image-to-image distance matrix.
@@ -25,6 +28,10 @@ def object_distance_matrix(view_dist: Tensor, object_of_image: Tensor, num_objec
     Returns:
         ``[O, O]`` float64 distances.
     """
+    dims: dict = {}
+    check_tensor("view_dist", view_dist, ("M", "M"), dims=dims)
+    check_int_arg("num_objects", num_objects, 1)
+    check_tensor("object_of_image", object_of_image, (dims["M"],), "int", low=0, high=num_objects - 1)
     M = view_dist.shape[0]
     obj = object_of_image.to(view_dist.device)
     big = torch.finfo(torch.float64).max
@@ -56,10 +63,13 @@ def kmedoids(dist: Tensor | np.ndarray, k: int, seed: int = 0, max_iter: int = 1
     Returns:
         the medoid object indices, in cluster order.
     """
-    d = np.asarray(dist.cpu() if isinstance(dist, Tensor) else dist, dtype=np.float64)
+    d = check_tensor("dist", dist, ("O", "O")).detach().cpu().numpy().astype(np.float64)
+    check_int_arg("k", k, 1)
     n = d.shape[0]
     if n == 0:
-        raise ValueError("kmedoids: no objects")
+        raise InputError("kmedoids: dist: expected at least one object, got a [0, 0] matrix")
+    if np.isnan(d).any():
+        raise InputError("kmedoids: dist: NaN distances")
     k = min(k, n)
     rng = np.random.default_rng(seed)
     medoids = [int(i) for i in rng.choice(n, size=k, replace=False)]

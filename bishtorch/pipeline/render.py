@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.checks import check_at_least, check_choice, check_positive, check_setting
+from bishtorch.errors import InputTypeError
 from bishtorch.ops.rasterize import label_images, rasterize_surfels, silhouettes
 from bishtorch.pipeline.views import (
     ViewsCfg,
@@ -102,8 +103,12 @@ def render_views(batch: CloudBatch, views_cfg: ViewsCfg, cfg: RenderCfg) -> Rend
     Returns:
         :class:`RenderResult`; device and float dtype follow ``batch.points``.
     """
-    if cfg.mode not in ("fidelity", "clean"):
-        raise ValueError(f"unknown render mode {cfg.mode!r} (expected 'fidelity' or 'clean')")
+    if not isinstance(batch, CloudBatch):
+        raise InputTypeError(f"batch: expected a CloudBatch (CloudBatch.from_clouds), got {type(batch).__name__}")
+    if not isinstance(views_cfg, ViewsCfg) or not isinstance(cfg, RenderCfg):
+        raise InputTypeError(f"views_cfg, cfg: expected ViewsCfg and RenderCfg, got {type(views_cfg).__name__} and "
+                             f"{type(cfg).__name__}")
+    check_choice("render mode", cfg.mode, ("fidelity", "clean"))
     pts, lengths = batch.points, batch.lengths.to(batch.points.device)
     B, N, _ = pts.shape
     W = int(cfg.image_size)

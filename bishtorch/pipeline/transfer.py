@@ -11,6 +11,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import trusted
+from bishtorch.errors import InputError
 from bishtorch.ops.confidence import confidence_weights, slab_cost_matrix
 from bishtorch.ops.graphcut import graphcut_labels
 from bishtorch.ops.slabs import HV, SlabsHV
@@ -60,7 +62,8 @@ def transfer_and_vote(points: Tensor, index: Tensor, test: SlabsHV, match: Slabs
     pm = pixel_map(test, match, HV(ph, pv), H, W)
     transferred = transfer_labels(index >= 0, match_labels, pm, mode)
     conf = confidence_weights(test, match, HV(ph, pv), HV(ch, cv), mode, C=C)
-    lab, votes, voted = vote_labels(points, index, transferred, conf.w, num_labels, order, mode)
+    with trusted():                                   # all made here from the segmenter's validated inputs
+        lab, votes, voted = vote_labels(points, index, transferred, conf.w, num_labels, order, mode)
     return TransferResult(lab, votes, voted, transferred, conf.P, conf.w)
 
 
@@ -72,7 +75,7 @@ def fuse(points: Tensor, result: TransferResult, num_labels: int, fusion: str = 
         return smooth_labels(points, result.labels_voted, result.votes.votes, result.voted, num_labels, mode)
     if fusion == "graphcut":
         return graphcut_labels(points, result.votes.votes[:, :num_labels], k=graphcut_k, lam=graphcut_lambda)
-    raise ValueError(f"fusion must be 'knn' or 'graphcut', got {fusion!r}")
+    raise InputError(f"fusion: expected 'knn' or 'graphcut', got {fusion!r}")
 
 
 def vote_order(dist: Tensor) -> Tensor:

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_at_least, check_choice
+from bishtorch.checks import check_at_least, check_choice, check_int_arg, check_tensor
+from bishtorch.errors import InputError
 
 __all__ = [
     "ViewsCfg",
@@ -171,6 +172,9 @@ def cloud_frame(points: Tensor, lengths: Tensor) -> tuple[Tensor, Tensor]:
         ``center [B, 3]`` (centre of the axis-aligned bounding box) and ``r_bb [B]`` (norm of the
         per-axis maxima after centring = half the box diagonal). Empty clouds give 0 and 0.
     """
+    dims: dict = {}
+    check_tensor("points", points, ("B", "N", 3), "float", dims=dims)
+    check_tensor("lengths", lengths, ("B",), "int", dims=dims, low=0, high=dims["N"])
     B, N, _ = points.shape
     valid = (torch.arange(N, device=points.device)[None, :] < lengths[:, None])[..., None]  # [B, N, 1]
     inf = torch.finfo(points.dtype).max
@@ -195,4 +199,7 @@ def camera_distance(r_bb: Tensor | float, focal: float, image_size: int) -> Tens
     Returns:
         ``[B]`` distances (or a float), same unit as ``r_bb``.
     """
+    check_int_arg("image_size", image_size, 1)
+    if not focal > 0:
+        raise InputError(f"focal: expected a number > 0, got {focal!r}")
     return r_bb * (1.1 * focal / (0.45 * image_size))

@@ -195,3 +195,59 @@ def test_kill_tear_resume(tmp_path):
     strip = lambda d: [{k: v for k, v in c.items() if k != "time_s"} for c in d["clouds"]]  # noqa: E731
     assert strip(redo) == strip(whole) and read_json(f1, seal=1)["error"] is None
     count("banks", "result (torn fold recomputed)")
+
+
+def test_bank_cache_rebuilds_a_damaged_file(tmp_path, capsys):
+    """The bank cache (``$BISHTORCH_CACHE/banks``): a damaged cached bank is named on stderr and rebuilt; an
+    older unsealed one (format 1) is loaded as it is."""
+    from bishtorch.data.dataset import DataCfg
+    from bishtorch.task.bank import bank_cache_path, segmenter_for
+
+    data = DataCfg(categories=["cup", "hammer"], per_category=1, surfels=SURF, cache_dir=str(tmp_path))
+    seg, info = segmenter_for(data, CFG, torch.device("cpu"))
+    path = bank_cache_path(data, CFG)
+    assert not info["loaded"] and path.is_file()
+    data_bytes = bytearray(path.read_bytes())
+    data_bytes[len(data_bytes) // 2] ^= 0x10
+    path.write_bytes(bytes(data_bytes))
+    again, info = segmenter_for(data, CFG, torch.device("cpu"))
+    assert not info["loaded"] and "rebuilding the image bank" in capsys.readouterr().err
+    assert torch.equal(again.bank.labels, seg.bank.labels)
+    _legacy(tmp_path, _payload(seg.bank)).replace(path)
+    old, info = segmenter_for(data, CFG, torch.device("cpu"))
+    assert info["loaded"] and torch.equal(old.bank.labels, seg.bank.labels)
+    count("banks", "result (damaged cache rebuilt)")
+
+
+def test_surfel_cache_recomputes_a_damaged_entry(tmp_path):
+    from bishtorch.data.cache import SurfelCache
+    from bishtorch.data.procedural import make_object
+
+    cache, mesh = SurfelCache(tmp_path), make_object("cup", 0, "cup_0")
+    first = cache.get_or_compute(mesh, SURF)
+    (entry,) = (tmp_path / "surfels").iterdir()
+    for damage in (lambda b: b[: len(b) // 2], lambda b: b[:200] + bytes([b[200] ^ 1]) + b[201:]):
+        entry.write_bytes(damage(entry.read_bytes()))
+        again = cache.get_or_compute(mesh, SURF)
+        assert torch.equal(again.points, first.points) and torch.equal(again.labels, first.labels)
+        count("banks", "result (damaged surfel cache recomputed)")
+
+
+@pytest.mark.parametrize("damage", ["torn metrics", "not json", "torn predictions", "other key"])
+def test_pointnet_fold_files(tmp_path, damage):
+    """``bishtorch train``'s finished folds: a torn ``metrics.json`` or ``predictions.npz`` means the fold runs
+    again (never a crash on resume)."""
+    import numpy as np
+
+    from baselines.pointnet.cli import _done_fold, _save_predictions
+    from baselines.pointnet.evaluation import Predictions
+
+    p = Predictions(np.arange(3), np.zeros(3, np.int64), np.ones(3, np.int64), [], [])
+    _save_predictions(tmp_path / "predictions.npz", p, None)
+    write_json(tmp_path / "metrics.json", {"key": "k", "cat_acc": 50.0})
+    assert _done_fold(tmp_path, "k")["cat_acc"] == 50.0
+    m, z = tmp_path / "metrics.json", tmp_path / "predictions.npz"
+    {"torn metrics": lambda: m.write_text(m.read_text()[:9]), "not json": lambda: m.write_bytes(b"\xff\x00"),
+     "torn predictions": lambda: z.write_bytes(z.read_bytes()[:40]), "other key": lambda: None}[damage]()
+    assert _done_fold(tmp_path, "k" if damage != "other key" else "k2") is None
+    count("banks", "result (damaged PointNet fold run again)")

@@ -10,19 +10,26 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bishtorch.checks import check_tensor, trusted
 from bishtorch.data.procedural import make_object
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
 from bishtorch.errors import InputError, InputTypeError
+from bishtorch.ops.confidence import slab_cost_matrix
 from bishtorch.ops.hausdorff import row_distance
+from bishtorch.ops.image_distance import image_distance
 from bishtorch.ops.rasterize import label_images, rasterize_surfels
 from bishtorch.ops.slab_dp import slab_dp
-from bishtorch.ops.slabs import cut_slabs, cut_slabs_hv
+from bishtorch.ops.slabs import HV, cut_slabs, cut_slabs_hv
 from bishtorch.ops.smoothing import knn_graph
+from bishtorch.ops.transfer import pixel_map, transfer_labels
 from bishtorch.ops.votes import nearest_index, vote_labels
 from bishtorch.pipeline.bank import BankCfg
-from bishtorch.pipeline.render import RenderCfg
+from bishtorch.pipeline.match import argmin_first, category_scores, matched_pairs, select_slabs
+from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
+from bishtorch.pipeline.render import RenderCfg, render_views
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
-from bishtorch.pipeline.views import ViewsCfg
+from bishtorch.pipeline.transfer import fuse
+from bishtorch.pipeline.views import ViewsCfg, camera_distance, cloud_frame
 from bishtorch.structures import CloudBatch
 from tests.fuzz.counting import count, expect
 
@@ -106,6 +113,91 @@ OPS += [
 ]
 
 
+def _slabs():
+    return cut_slabs(torch.ones(3, 8, 8, dtype=torch.bool), 2)
+
+
+PIPELINE = [  # the pipeline's functions below the segmenter
+    (lambda: select_slabs(torch.zeros(3), torch.tensor([0])), InputTypeError, "slabs: expected Slabs"),
+    (lambda: select_slabs(_slabs(), torch.tensor([0.0])), InputTypeError, "idx: expected an integer"),
+    (lambda: select_slabs(_slabs(), torch.tensor([3])), InputError, r"idx: values must lie in \[-3, 2\]"),
+    (lambda: argmin_first(torch.rand(2, 3)), InputTypeError, "D: expected an integer"),
+    (lambda: argmin_first(torch.zeros(2, 3, dtype=torch.long), torch.arange(4)), InputError, r"rank: expected shape"),
+    (lambda: category_scores(torch.zeros(2, 3), torch.tensor([0, 1, 1]), 2, "mean"), InputError, "variant"),
+    (lambda: category_scores(torch.zeros(1, 2, 3), torch.tensor([0, 1]), 2), InputError,
+     r"category_of_image: expected shape \[3\], got \[2\]"),
+    (lambda: category_scores(torch.zeros(2, 3), torch.tensor([0, 1, 1]), 2), InputError, r"D: expected shape"),
+    (lambda: category_scores(torch.zeros(2, 3, 4), torch.tensor([0, 1, 2, 3]), 2), InputError,
+     r"category_of_image: values must lie in \[0, 1\]"),
+    (lambda: category_scores(torch.zeros(1, 2, 2), torch.tensor([0, 1]), 0), InputError, "num_categories"),
+    (lambda: kmedoids(torch.zeros(3, 4), 2), InputError, r"dist: expected shape \[O, O\]"),
+    (lambda: kmedoids(torch.zeros(0, 0), 2), InputError, "at least one object"),
+    (lambda: kmedoids(torch.zeros(3, 3), 0), InputError, "k: expected an integer >= 1"),
+    (lambda: kmedoids(torch.full((2, 2), float("nan")), 1), InputError, "NaN distances"),
+    (lambda: kmedoids("matrix", 1), InputTypeError, "dist: expected a torch.Tensor"),
+    (lambda: object_distance_matrix(torch.zeros(4, 4), torch.tensor([0, 0, 1]), 2), InputError, "object_of_image"),
+    (lambda: object_distance_matrix(torch.zeros(2, 2), torch.tensor([0, 5]), 2), InputError, r"\[0, 1\]"),
+    (lambda: render_views(torch.zeros(1, 3, 3), CFG.views, CFG.render), InputTypeError, "batch: expected a"),
+    (lambda: render_views(CloudBatch(*(torch.zeros(1, 2, 3),) * 2, torch.zeros(1, 2), torch.zeros(1, 2).long(),
+                                     torch.tensor([2])), CFG.views, {"image_size": 8}), InputTypeError, "RenderCfg"),
+    (lambda: cloud_frame(torch.zeros(2, 5, 3), torch.tensor([3, 6])), InputError, r"lengths: values must lie"),
+    (lambda: cloud_frame(torch.zeros(5, 3), torch.tensor([3])), InputError, r"points: expected shape \[B, N, 3\]"),
+    (lambda: camera_distance(1.0, 256.0, 0), InputError, "image_size: expected an integer >= 1"),
+    (lambda: camera_distance(1.0, 0.0, 256), InputError, "focal: expected a number > 0"),
+    (lambda: fuse(torch.zeros(3, 3), None, 2, fusion="crf"), InputError, "fusion: expected 'knn' or 'graphcut'"),
+]
+
+
+def _wide():
+    return cut_slabs(torch.ones(3, 8, 9, dtype=torch.bool), 2)
+
+
+def _pmap():
+    s = cut_slabs_hv(torch.ones(3, 8, 8, dtype=torch.bool), 2)
+    return s, pixel_map(s, s, HV(*(matched_pairs(a, a)[0] for a in s)), 8, 8)
+
+
+OPS += [
+    (lambda: image_distance(_slabs(), _slabs(), torch.zeros(3), _slabs()), InputTypeError, "bank_h: expected Slabs"),
+    (lambda: image_distance(_slabs(), _slabs(), _wide(), _slabs()), InputError,
+     r"bank_h.line: expected shape \[3, K=2, W=8\], got \[3, 2, 9\]"),
+    (lambda: image_distance(_slabs()._replace(line=_slabs().line.long()), _slabs(), _slabs(), _slabs()),
+     InputTypeError, "test_h.line: expected a bool tensor"),
+    (lambda: image_distance(_slabs()._replace(rep=_slabs().rep[:, :1]), _slabs(), _slabs(), _slabs()), InputError,
+     r"test_h.rep: expected shape \[3, K=2\]"),
+    (lambda: image_distance(*(_slabs(),) * 4, mode="exact"), InputError, "slab_dp: mode"),
+    (lambda: slab_cost_matrix(_slabs(), _wide()), InputError, r"data.line: expected shape \[3, K=2, W=8\]"),
+    (lambda: slab_cost_matrix(_slabs(), cut_slabs(torch.ones(2, 8, 8, dtype=torch.bool), 2)), InputError,
+     r"data.\w+: expected shape \[3"),
+    (lambda: slab_cost_matrix("slabs", _slabs()), InputTypeError, "test: expected Slabs"),
+    (lambda: transfer_labels(torch.ones(3, 8, 8, dtype=torch.bool), torch.zeros(3, 8, 7, dtype=torch.long),
+                             _pmap()[1]), InputError, r"data_lab: expected shape \[V=3, H=8, W=8\]"),
+    (lambda: transfer_labels(torch.ones(3, 8, 8), torch.zeros(3, 8, 8, dtype=torch.long), _pmap()[1]),
+     InputTypeError, "test_sil: expected an integer"),
+    (lambda: transfer_labels(torch.ones(3, 8, 8, dtype=torch.bool), torch.zeros(3, 8, 8), _pmap()[1]),
+     InputTypeError, "data_lab: expected an integer"),
+    (lambda: transfer_labels(torch.ones(3, 8, 8, dtype=torch.bool), torch.zeros(3, 8, 8).long(), _pmap()[1], "x"),
+     InputError, "mode must be one of"),
+]
+
+
+@pytest.mark.parametrize("i", range(len(PIPELINE)), ids=lambda i: f"pipeline{i}")
+def test_pipeline_doors(i):
+    call, cls, match = PIPELINE[i]
+    with expect("pipeline", cls, match=match):
+        call()
+
+
+def test_trusted_skips_only_the_value_scans():
+    bad = torch.full((2, 3, 3), 9)
+    with trusted():
+        check_tensor("index", bad, ("*", "H", "W"), "int", low=-1, high=3)        # a value scan: skipped
+        with expect("ops", InputError, match="expected shape"):                      # shapes still checked
+            check_tensor("index", bad, ("*", 4, "W"), "int")
+    with expect("ops", InputError, match=r"values must lie in \[-1, 3\]"):         # and on again after
+        check_tensor("index", bad, ("*", "H", "W"), "int", low=-1, high=3)
+
+
 @pytest.mark.parametrize("i", range(len(OPS)), ids=lambda i: f"op{i}")
 def test_op_doors(i):
     call, cls, match = OPS[i]
@@ -169,7 +261,7 @@ def test_predict_view_masks(seg, clouds, V, kind):
         assert p.labels.shape == (len(c),)
         count("pipeline", "result (a right mask)")
         return
-    cls = InputTypeError if kind == "float" else InputError
+    cls = InputTypeError if kind == "float" or (kind == "list" and V == 0) else InputError   # [] is no bool
     with expect("pipeline", cls, match="views: "):
         seg.predict(c, views=views)
 

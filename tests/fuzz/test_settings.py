@@ -25,7 +25,7 @@ CASES = [  # (settings class, key path, bad value)
     (EvalCfg, "protocol.examples_per_category", -1), (DemoCfg, "device", "tpu"), (DemoCfg, "render.image_size", 0),
     (SegmentSceneCfg, "pipeline.clusters.min_cluster_size", -5), (SegmentSceneCfg, "pipeline.clusters.th_cl", 0.0),
     (SegmentSceneCfg, "pipeline.clusters.max_cluster_size", 10), (SegmentSceneCfg, "device", "npu"),
-    (TrainRunCfg, "trainer.epochs", -1), (TrainRunCfg, "trainer.epochs", 0), (TrainRunCfg, "trainer.batch_size", 0),
+    (TrainRunCfg, "trainer.epochs", -1), (TrainRunCfg, "trainer.epochs", -7), (TrainRunCfg, "trainer.batch_size", 0),
     (TrainRunCfg, "trainer.lr", 0.0), (TrainRunCfg, "trainer.val_fraction", 1.0),
     (TrainRunCfg, "trainer.device", "tpu"),
     (TrainRunCfg, "repetitions", 0), (TrainRunCfg, "folds", 1), (TrainRunCfg, "workers", 0),
