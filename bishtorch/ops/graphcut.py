@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_tensor
+
 
 def data_term(votes: Tensor, floor: float = 1e-3) -> Tensor:
     """``[N, L]`` float64 ``-log(max(q, floor))`` of per-point normalised ``votes [N, L]`` (uniform if all zero)."""
@@ -129,5 +131,8 @@ def graphcut_labels(
     """
     from bishtorch.ops.smoothing import knn_graph
 
+    dims: dict = {}
+    check_tensor("points", points, ("N", 3), "float", True, dims)
+    check_tensor("votes", votes, ("N", "L"), "float", True, dims, low=0)
     g = knn_graph(points, k)
     return alpha_expansion(data_term(votes, floor), g.idx, lam, init=None, max_cycles=max_cycles)

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
 
 MODES = ("fidelity", "clean")
 LOG11 = 0.04139268515822508  # log10(1.1)
@@ -116,7 +117,13 @@ def smooth_labels(
         ``[N]`` int64 smoothed labels.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
+    check_int_arg("num_labels", num_labels, 1)
+    dims: dict = {}
+    check_tensor("points", points, ("N", 3), "float", True, dims)
+    check_tensor("labels", labels, ("N",), "int", dims=dims, low=-1, high=num_labels - 1)
+    check_tensor("probs", probs, ("N", num_labels + 1), "float", True, dims)
+    check_tensor("voted", voted, ("N",), "bool", dims=dims)
     N = labels.shape[0]
     if N == 0:
         return labels.clone()

@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
 from bishtorch.ops._backend import to_numpy, use_numba
 
 MODES = ("fidelity", "clean")
@@ -68,7 +69,15 @@ def accumulate_votes(
         :class:`Votes`.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
+    check_int_arg("num_points", num_points, 0)
+    check_int_arg("num_labels", num_labels, 1)
+    dims: dict = {}
+    check_tensor("index", index, ("V", "H", "W"), "int", dims=dims, low=-1, high=num_points - 1)
+    check_tensor("labels", labels, ("V", "H", "W"), "int", dims=dims, low=-1, high=num_labels - 1)
+    check_tensor("weights", weights, ("V", "H", "W"), "float", True, dims=dims)
+    if order is not None:
+        check_tensor("order", order, (dims["V"],), "int", low=0, high=dims["V"] - 1)
     V, H, W = index.shape
     device = index.device
     L1, HW = num_labels + 1, H * W
@@ -172,6 +181,11 @@ def fill_unvoted(points: Tensor, labels: Tensor, voted: Tensor) -> Tensor:
     Returns:
         ``[N]`` int64 labels; unchanged if no point is voted.
     """
+    dims: dict = {}
+    check_tensor("points", points, ("N", 3), "float", True, dims)
+    check_tensor("labels", labels, ("N",), "int", dims=dims)
+    check_tensor("voted", voted, ("N",), "bool", dims=dims)
+    voted = voted.bool()
     out = labels.clone()
     if voted.all() or not voted.any():
         return out
@@ -202,11 +216,6 @@ def vote_labels(
         ``(point_labels [N] int64, votes, voted [N] bool)``.
     """
     check_tensor("points", points, ("N", 3), "float", True)
-    check_int_arg("num_labels", num_labels, 1)
-    dims: dict = {}
-    check_tensor("index", index, ("*", "H", "W"), "int", dims=dims, low=-1, high=points.shape[0] - 1)
-    check_tensor("labels", labels, ("*", "H", "W"), "int", dims=dims, low=-1, high=num_labels - 1)
-    check_tensor("weights", weights, ("*", "H", "W"), "float", True, dims=dims)
     v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode, backend)
     lab, voted = argmax_votes(v)
     return fill_unvoted(points, lab, voted), v, voted

@@ -71,10 +71,11 @@ def fuse(points: Tensor, result: TransferResult, num_labels: int, fusion: str = 
          graphcut_k: int = 10, graphcut_lambda: float = 0.5) -> Tensor:
     """Final point labels ``[N]``: ``"knn"`` = the released code's smoothing (one sweep in fidelity mode, to
     convergence in clean mode), ``"graphcut"`` = alpha-expansion with a Potts term on the kNN graph."""
-    if fusion == "knn":
-        return smooth_labels(points, result.labels_voted, result.votes.votes, result.voted, num_labels, mode)
-    if fusion == "graphcut":
-        return graphcut_labels(points, result.votes.votes[:, :num_labels], k=graphcut_k, lam=graphcut_lambda)
+    with trusted():                                   # the votes of transfer_and_vote, on its validated points
+        if fusion == "knn":
+            return smooth_labels(points, result.labels_voted, result.votes.votes, result.voted, num_labels, mode)
+        if fusion == "graphcut":
+            return graphcut_labels(points, result.votes.votes[:, :num_labels], k=graphcut_k, lam=graphcut_lambda)
     raise InputError(f"fusion: expected 'knn' or 'graphcut', got {fusion!r}")
 
 

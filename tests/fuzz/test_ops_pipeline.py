@@ -15,14 +15,15 @@ from bishtorch.data.procedural import make_object
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
 from bishtorch.errors import InputError, InputTypeError
 from bishtorch.ops.confidence import slab_cost_matrix
+from bishtorch.ops.graphcut import graphcut_labels
 from bishtorch.ops.hausdorff import row_distance
 from bishtorch.ops.image_distance import image_distance
 from bishtorch.ops.rasterize import label_images, rasterize_surfels
 from bishtorch.ops.slab_dp import slab_dp
 from bishtorch.ops.slabs import HV, cut_slabs, cut_slabs_hv
-from bishtorch.ops.smoothing import knn_graph
+from bishtorch.ops.smoothing import knn_graph, smooth_labels
 from bishtorch.ops.transfer import pixel_map, transfer_labels
-from bishtorch.ops.votes import nearest_index, vote_labels
+from bishtorch.ops.votes import fill_unvoted, nearest_index, vote_labels
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.match import argmin_first, category_scores, matched_pairs, select_slabs
 from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
@@ -106,7 +107,7 @@ def _votes(**kw):
 OPS += [
     (lambda: _votes(index=torch.full((2, 3, 3), 4)), InputError, r"index: values must lie in \[-1, 3\]"),
     (lambda: _votes(labels=torch.full((2, 3, 3), 2)), InputError, r"labels: values must lie in \[-1, 1\]"),
-    (lambda: _votes(weights=torch.ones(2, 3, 4)), InputError, r"weights: expected shape \[\*, H=3, W=3\]"),
+    (lambda: _votes(weights=torch.ones(2, 3, 4)), InputError, r"weights: expected shape \[V=2, H=3, W=3\]"),
     (lambda: _votes(weights=torch.full((2, 3, 3), float("inf"))), InputError, "weights: 18 of 18"),
     (lambda: _votes(num_labels=0), InputError, "num_labels: expected an integer >= 1"),
     (lambda: _votes(points=torch.rand(4, 4)), InputError, r"points: expected shape \[N, 3\]"),
@@ -178,6 +179,29 @@ OPS += [
      InputTypeError, "data_lab: expected an integer"),
     (lambda: transfer_labels(torch.ones(3, 8, 8, dtype=torch.bool), torch.zeros(3, 8, 8).long(), _pmap()[1], "x"),
      InputError, "mode must be one of"),
+]
+
+
+def _smooth(**kw):
+    a = dict(points=torch.rand(4, 3), labels=torch.zeros(4, dtype=torch.long), probs=torch.rand(4, 3),
+             voted=torch.ones(4, dtype=torch.bool), num_labels=2)
+    a.update(kw)
+    return smooth_labels(**a)
+
+
+OPS += [
+    (lambda: _smooth(labels=torch.full((4,), 2)), InputError, r"labels: values must lie in \[-1, 1\]"),
+    (lambda: _smooth(probs=torch.rand(4, 2)), InputError, r"probs: expected shape \[N=4, 3\], got \[4, 2\]"),
+    (lambda: _smooth(voted=torch.ones(5, dtype=torch.bool)), InputError, r"voted: expected shape \[N=4\]"),
+    (lambda: _smooth(num_labels=0), InputError, "num_labels: expected an integer >= 1"),
+    (lambda: _smooth(mode="exact"), InputError, "mode must be one of"),
+    (lambda: graphcut_labels(torch.rand(4, 3), torch.rand(5, 2)), InputError, r"votes: expected shape \[N=4, L\]"),
+    (lambda: graphcut_labels(torch.rand(4, 3), -torch.rand(4, 2)), InputError, r"votes: values must lie in \[0"),
+    (lambda: fill_unvoted(torch.rand(4, 3), torch.zeros(4).long(), torch.ones(3, dtype=torch.bool)), InputError,
+     r"voted: expected shape \[N=4\]"),
+    (lambda: fill_unvoted(torch.rand(4, 3), torch.zeros(4), torch.ones(4, dtype=torch.bool)), InputTypeError,
+     "labels: expected an integer"),
+    (lambda: _votes(order=torch.tensor([0, 5])), InputError, r"order: values must lie in \[0, 1\]"),
 ]
 
 
