@@ -14,6 +14,7 @@ positions, normals and colours; :func:`read_labelled_ply` reads everything back.
 """
 
 import io
+import zipfile
 from pathlib import Path
 from typing import NamedTuple
 
@@ -22,6 +23,8 @@ import torch
 
 from bishtorch.data.dataset import ObjectDataset, stratified_folds
 from bishtorch.data.procedural import make_object
+from bishtorch.errors import FileFormatError, InputError
+from bishtorch.io.ply import PlyFormatError, check_ply_body, read_ply_header
 from bishtorch.provenance import read_json, write_bytes
 from bishtorch.structures import LabeledMesh, SurfelCloud
 
@@ -78,24 +81,22 @@ def read_labelled_ply(path: str | Path, name: str | None = None) -> SurfelCloud:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     data = path.read_bytes()
-    end = data.find(b"end_header\n")
-    if not data.startswith(b"ply\n") or end < 0:
-        raise ValueError(f"{path}: not a PLY file")
-    lines = data[:end].decode().splitlines()
-    if "format binary_little_endian 1.0" not in lines:
-        raise ValueError(f"{path}: expected a binary little-endian PLY")
-    props = [ln.split()[-1] for ln in lines if ln.startswith("property ")]
-    if props != list(_PLY_DTYPE.names):
-        raise ValueError(f"{path}: vertex properties {props}, expected {list(_PLY_DTYPE.names)}")
-    n = int(next(ln.split()[-1] for ln in lines if ln.startswith("element vertex")))
-    comments = {ln.split()[1]: ln.split(maxsplit=2)[2] if len(ln.split()) > 2 else ""
-                for ln in lines if ln.startswith("comment ")}
-    rec = np.frombuffer(data, _PLY_DTYPE, count=n, offset=end + len(b"end_header\n"))
+    head = read_ply_header(data, path)
+    want = [(_PLY_TYPES[_PLY_DTYPE[k].str], k) for k in _PLY_DTYPE.names]
+    if head.format != "binary_little_endian" or [(e.name, e.properties) for e in head.elements] != [("vertex", want)]:
+        raise PlyFormatError(f"{path}: expected a binary little-endian PLY of one vertex element with properties "
+                             f"{want}, got {head.format} {[(e.name, e.properties) for e in head.elements]}")
+    check_ply_body(data, head, path)
+    comments = dict(c.partition(" ")[::2] for c in head.comments)
+    rec = np.frombuffer(data, _PLY_DTYPE, count=head.elements[0].count, offset=head.offset)
     pts = np.stack([rec["x"], rec["y"], rec["z"]], 1)
     nrm = np.stack([rec["nx"], rec["ny"], rec["nz"]], 1)
-    return SurfelCloud(name or path.stem, comments.get("category", ""), torch.from_numpy(pts.copy()),
-                       torch.from_numpy(nrm.copy()), torch.from_numpy(rec["radius"].copy()),
-                       torch.from_numpy(rec["label"].astype(np.int64)), tuple(comments.get("labels", "").split()))
+    try:
+        return SurfelCloud(name or path.stem, comments.get("category", ""), torch.from_numpy(pts.copy()),
+                           torch.from_numpy(nrm.copy()), torch.from_numpy(rec["radius"].copy()),
+                           torch.from_numpy(rec["label"].astype(np.int64)), tuple(comments.get("labels", "").split()))
+    except InputError as e:                                     # non-finite values, labels out of the table, ...
+        raise PlyFormatError(f"{path}: {e}") from None
 
 
 class SceneMap(NamedTuple):
@@ -119,12 +120,19 @@ def read_scene_map(path: str | Path) -> SceneMap:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
-    with np.load(path, allow_pickle=False) as z:
-        if not {"points", "radii"} <= set(z.files):
-            raise ValueError(f"{path}: a scene map needs 'points' and 'radii', has {sorted(z.files)}")
-        pts, rad = z["points"], z["radii"]
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not {"points", "radii"} <= set(z.files):
+                raise FileFormatError(f"{path}: a scene map needs 'points' and 'radii', has {sorted(z.files)}")
+            pts, rad = z["points"], z["radii"]
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        if isinstance(e, FileFormatError):
+            raise
+        raise FileFormatError(f"{path}: not a readable scene map ({e})") from None
     if pts.ndim != 2 or pts.shape[1] != 3 or rad.shape != (pts.shape[0],):
-        raise ValueError(f"{path}: points {pts.shape} and radii {rad.shape} do not fit ([N, 3] and [N])")
+        raise FileFormatError(f"{path}: points {pts.shape} and radii {rad.shape} do not fit ([N, 3] and [N])")
+    if not (np.isfinite(pts).all() and np.isfinite(rad).all()):
+        raise FileFormatError(f"{path}: the map's points or radii are NaN or infinite")
     return SceneMap(torch.from_numpy(pts.copy()), torch.from_numpy(rad.copy()))
 
 

@@ -16,6 +16,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
+
 MODES = ("fidelity", "clean")
 LOG11 = 0.04139268515822508  # log10(1.1)
 
@@ -41,6 +44,8 @@ def knn_graph(points: Tensor, k: int = 50, chunk: int = 1024) -> KnnGraph:
         k: neighbours per point (clamped to ``N``).
         chunk: query rows per block of the brute-force path (memory ``chunk x N``).
     """
+    check_tensor("points", points, ("N", 3), "float", True)
+    check_int_arg("k", k, 1)
     N = points.shape[0]
     k = min(k, N)
     if points.device.type == "cpu" and N > 0:
@@ -112,7 +117,13 @@ def smooth_labels(
         ``[N]`` int64 smoothed labels.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
+    check_int_arg("num_labels", num_labels, 1)
+    dims: dict = {}
+    check_tensor("points", points, ("N", 3), "float", True, dims)
+    check_tensor("labels", labels, ("N",), "int", dims=dims, low=-1, high=num_labels - 1)
+    check_tensor("probs", probs, ("N", num_labels + 1), "float", True, dims)
+    check_tensor("voted", voted, ("N",), "bool", dims=dims)
     N = labels.shape[0]
     if N == 0:
         return labels.clone()

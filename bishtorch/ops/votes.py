@@ -18,6 +18,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
 from bishtorch.ops._backend import to_numpy, use_numba
 
 MODES = ("fidelity", "clean")
@@ -67,7 +69,15 @@ def accumulate_votes(
         :class:`Votes`.
     """
     if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        raise InputError(f"mode must be one of {MODES}, got {mode!r}")
+    check_int_arg("num_points", num_points, 0)
+    check_int_arg("num_labels", num_labels, 1)
+    dims: dict = {}
+    check_tensor("index", index, ("V", "H", "W"), "int", dims=dims, low=-1, high=num_points - 1)
+    check_tensor("labels", labels, ("V", "H", "W"), "int", dims=dims, low=-1, high=num_labels - 1)
+    check_tensor("weights", weights, ("V", "H", "W"), "float", True, dims=dims)
+    if order is not None:
+        check_tensor("order", order, (dims["V"],), "int", low=0, high=dims["V"] - 1)
     V, H, W = index.shape
     device = index.device
     L1, HW = num_labels + 1, H * W
@@ -132,6 +142,8 @@ def nearest_index(query: Tensor, ref: Tensor, chunk: int = 2048, candidates: int
     exactly as the brute force does; a query whose farthest candidate is not clearly farther than the nearest
     (a possible tie outside the candidates) falls back to the brute force. Same result, O(Q log M).
     """
+    check_tensor("query", query, ("Q", 3), "float", True)
+    check_tensor("ref", ref, ("R", 3), "float", True)
     if query.device.type == "cpu" and query.shape[0] > 0 and ref.shape[0] > candidates:
         from scipy.spatial import cKDTree
 
@@ -169,6 +181,11 @@ def fill_unvoted(points: Tensor, labels: Tensor, voted: Tensor) -> Tensor:
     Returns:
         ``[N]`` int64 labels; unchanged if no point is voted.
     """
+    dims: dict = {}
+    check_tensor("points", points, ("N", 3), "float", True, dims)
+    check_tensor("labels", labels, ("N",), "int", dims=dims)
+    check_tensor("voted", voted, ("N",), "bool", dims=dims)
+    voted = voted.bool()
     out = labels.clone()
     if voted.all() or not voted.any():
         return out
@@ -198,6 +215,7 @@ def vote_labels(
     Returns:
         ``(point_labels [N] int64, votes, voted [N] bool)``.
     """
+    check_tensor("points", points, ("N", 3), "float", True)
     v = accumulate_votes(index, labels, weights, points.shape[0], num_labels, order, mode, backend)
     lab, voted = argmax_votes(v)
     return fill_unvoted(points, lab, voted), v, voted

@@ -10,6 +10,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.checks import check_at_least, check_choice, check_positive, check_setting
+from bishtorch.errors import InputTypeError
 from bishtorch.ops.rasterize import label_images, rasterize_surfels, silhouettes
 from bishtorch.pipeline.views import (
     ViewsCfg,
@@ -61,6 +63,14 @@ class RenderCfg:
     depth_passes: int = 2
     num_workers: int = 1
 
+    def __post_init__(self):
+        check_at_least(self, 8, "image_size")
+        check_at_least(self, 1, "max_clouds_per_call", "depth_passes", "num_workers")
+        check_at_least(self, 0, "near")
+        check_positive(self, "focal", "max_radius_px", "normal_eps")
+        check_setting("far", self.far, self.far > self.near, f"a number > near={self.near}")
+        check_choice("mode", self.mode, ("fidelity", "clean"))
+
 
 class RenderResult(NamedTuple):
     """Output of :func:`render_views`.
@@ -93,8 +103,12 @@ def render_views(batch: CloudBatch, views_cfg: ViewsCfg, cfg: RenderCfg) -> Rend
     Returns:
         :class:`RenderResult`; device and float dtype follow ``batch.points``.
     """
-    if cfg.mode not in ("fidelity", "clean"):
-        raise ValueError(f"unknown render mode {cfg.mode!r} (expected 'fidelity' or 'clean')")
+    if not isinstance(batch, CloudBatch):
+        raise InputTypeError(f"batch: expected a CloudBatch (CloudBatch.from_clouds), got {type(batch).__name__}")
+    if not isinstance(views_cfg, ViewsCfg) or not isinstance(cfg, RenderCfg):
+        raise InputTypeError(f"views_cfg, cfg: expected ViewsCfg and RenderCfg, got {type(views_cfg).__name__} and "
+                             f"{type(cfg).__name__}")
+    check_choice("render mode", cfg.mode, ("fidelity", "clean"))
     pts, lengths = batch.points, batch.lengths.to(batch.points.device)
     B, N, _ = pts.shape
     W = int(cfg.image_size)
