@@ -4,6 +4,7 @@
 - :func:`occupancy_naive` -- :meth:`bishtorch.perception.occupancy.OccupancyGrid.integrate` (+ states)
 - :func:`euclidean_clusters_naive` -- :func:`bishtorch.perception.clusters.euclidean_clusters`
 - :func:`viewpoint_filter_naive` -- :func:`bishtorch.perception.viewpoint_filter.viewpoint_filter`
+- :func:`view_scores_naive` -- :func:`bishtorch.perception.next_view.view_scores`
 """
 
 import math
@@ -172,4 +173,37 @@ def viewpoint_filter_naive(cluster_points: Tensor, scan_poses: Tensor, map_point
             for name, val in zip(names, (c1, c2, c3, c4, c1 and c2 and c3 and c4), strict=True):
                 out[name][k, i] = val
     out["accepted"] = out["compatible"].any(1)
+    return out
+
+
+def view_scores_naive(states: Tensor, lo, res: float, poses: Tensor, targets: Tensor, cam, decay: float,
+                      step: float) -> list[float]:
+    """Loop twin of ``view_scores``: per pose and target, project, walk the segment sample by sample."""
+    n = states.shape
+    out = []
+    for T in poses.double().tolist():
+        o = [T[0][3], T[1][3], T[2][3]]
+        total = 0.0
+        for t in targets.double().tolist():
+            d = [t[a] - o[a] for a in range(3)]
+            x, y, z = (sum(T[b][a] * d[b] for b in range(3)) for a in range(3))   # R^T d
+            if not (cam.min_range <= z <= cam.max_range):
+                continue
+            u, v = cam.fx * x / z + cam.cx, cam.fy * y / z + cam.cy
+            if not (0 <= u < cam.width and 0 <= v < cam.height):
+                continue
+            L = math.sqrt(sum(c * c for c in d))
+            unknown, blocked, k = 0, False, 0
+            while k * step < L - res:                       # up to one voxel before the target
+                p = [o[a] + d[a] / L * k * step for a in range(3)]
+                ijk = tuple(math.floor((p[a] - lo[a]) / res) for a in range(3))
+                k += 1
+                if not all(0 <= ijk[a] < n[a] for a in range(3)):
+                    continue
+                s = int(states[ijk])
+                blocked |= s == 1
+                unknown += s == -1
+            if not blocked:
+                total += decay ** unknown
+        out.append(total)
     return out
