@@ -26,6 +26,7 @@ from bishtorch.task.grasping import (
     CLASSIFICATION,
     GRASP_PLANNING,
     MOTION_PLANNING,
+    NO_VIEW,
     NOT_OBSERVED,
     PHASES,
     SEGMENTATION,
@@ -37,13 +38,17 @@ from bishtorch.task.grasping import (
     grasp_task,
     part_index,
 )
+from bishtorch.task.look_again import LookAgainCfg, ViewChoice, choose_views, look_again, look_again_reason
 from bishtorch.task.recorded import BankSource, grasp_recording, segment_recording
 from bishtorch.task.records import cluster_records, grasp_record, start_configuration
+from bishtorch.task.refine import RefineCfg, RefineResult, refine_grasps
 from bishtorch.task.settings import TaskCfg
 from bishtorch.task.world import clear_spheres, collision_world
 
 __all__ = [
-    "CAUSES", "CLASSIFICATION", "GRASP_PLANNING", "MOTION_PLANNING", "NOT_OBSERVED", "PHASES", "SEGMENTATION",
+    "CAUSES", "CLASSIFICATION", "GRASP_PLANNING", "MOTION_PLANNING", "NO_VIEW", "NOT_OBSERVED", "PHASES",
+    "SEGMENTATION", "LookAgainCfg", "RefineCfg", "RefineResult", "ViewChoice", "choose_views", "look_again",
+    "look_again_reason", "refine_grasps",
     "ClusterResult", "SceneResult", "ScenePipelineCfg", "SceneStagesCfg", "TaskCfg", "TaskError", "TaskResult",
     "bank_cache_path", "choose_target", "clear_spheres", "collision_world", "evaluate_grasp", "fuse_and_cluster",
     "grasp_scene", "grasp_task", "part_index", "run_scene", "segment_cluster", "segment_clusters", "segment_map",

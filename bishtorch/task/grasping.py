@@ -38,7 +38,11 @@ stops a trial at its first failure):
 - ``segmentation``: no point of the target cluster labelled ``part``; or (ground truth) the chosen grasp's
   closing region holds no ground-truth point of ``part`` on an object of ``category``;
 - ``grasp planning``: no grasp candidate on the part;
-- ``motion planning``: no collision-free reachable trajectory for any of the candidates tried.
+- ``motion planning``: no collision-free reachable trajectory for any of the candidates tried (with
+  ``TaskCfg.refine``, nor for the refined best ones, :mod:`bishtorch.task.refine`; ``plan_status`` says why, e.g.
+  the planning budget ran out);
+- ``no reachable look-again view`` (:mod:`bishtorch.task.look_again` only): more views were needed, and no
+  candidate view could be reached.
 
 Ground truth (the fused map's per-point object ids and part labels, the clusters' majority ids, and the scene's
 object categories) is used **only** for scoring (:func:`evaluate_grasp`, the cause attribution above), never
@@ -66,11 +70,12 @@ from bishtorch.robot.kinematics import Robot
 from bishtorch.sensor.camera import CameraCfg
 from bishtorch.sensor.frames import SurfelMap
 from bishtorch.task.flow import ClusterResult, SceneResult
+from bishtorch.task.refine import refine_grasps
 from bishtorch.task.settings import TaskCfg
 from bishtorch.task.world import collision_world
 
 __all__ = ["TaskError", "TaskCfg", "TaskResult", "CAUSES", "NOT_OBSERVED", "CLASSIFICATION", "SEGMENTATION",
-           "GRASP_PLANNING", "MOTION_PLANNING", "PHASES", "choose_target", "evaluate_grasp", "grasp_task",
+           "GRASP_PLANNING", "MOTION_PLANNING", "NO_VIEW", "PHASES", "choose_target", "evaluate_grasp", "grasp_task",
            "grasp_scene", "part_index"]
 
 NOT_OBSERVED = "not observed"
@@ -78,7 +83,8 @@ CLASSIFICATION = "classification"
 SEGMENTATION = "segmentation"
 GRASP_PLANNING = "grasp planning"
 MOTION_PLANNING = "motion planning"
-CAUSES = (NOT_OBSERVED, CLASSIFICATION, SEGMENTATION, GRASP_PLANNING, MOTION_PLANNING)
+NO_VIEW = "no reachable look-again view"
+CAUSES = (NOT_OBSERVED, CLASSIFICATION, SEGMENTATION, GRASP_PLANNING, MOTION_PLANNING, NO_VIEW)
 # Table IV's phases (keys of TaskResult.seconds), in order.
 PHASES = ("cluster_extraction", "filter", "classification_segmentation", "grasp_planning", "motion_planning")
 
@@ -228,11 +234,47 @@ def _gt_observed(clusters: list[ClusterResult], category: str, object_categories
     return any(object_categories.get(int(r.object_id), "") == category for r in clusters)
 
 
+# --- refinement (beyond the paper) -------------------------------------------------------------------------------
+def _refined_plan(res: TaskResult, first, model, q0: Tensor, hand_poses: Tensor, frames: Tensor, scores: Tensor,
+                  points: Tensor, part_points: Tensor, cfg: TaskCfg, robot: Robot) -> tuple:
+    """Refine the best ``cfg.refine.num_grasps`` candidates (both turns, :func:`refine_grasps`), keep those whose
+    hand boxes hold no scene point and whose closing region holds part points, and plan them. Returns the plan and
+    the poses, frames and scores it indexes (the refined ones when they were planned, else ``first``, the failed
+    plan, and the originals);
+    ``res.evaluation["refine"]`` records what it did and cost."""
+    from bishtorch.grasp.candidates import gripper_collision
+
+    t0 = time.perf_counter()
+    k = min(2 * cfg.refine.num_grasps, hand_poses.shape[0])
+    ref = refine_grasps(hand_poses[:k], part_points, points, model, q0, cfg.hand, cfg.plan.approach_distance,
+                        cfg.refine)
+    T = ref.poses.to(hand_poses.dtype)
+    free = ~gripper_collision(T[:, :3, :3], T[:, :3, 3], points.to(T.dtype), cfg.hand)
+    gi, _, _ = closing_region(T, part_points.to(T.dtype), cfg.hand)
+    holds = torch.zeros(k, dtype=torch.bool, device=T.device)
+    holds[gi] = True
+    keep = torch.nonzero(free & holds).flatten()
+    info = {"refined": int(k), "kept": int(keep.numel()), "refine_s": ref.seconds,
+            "cost_drop": float((ref.start_cost - ref.cost).mean()) if k else 0.0}
+    pr, new = None, to_gripper_frame(T[keep], cfg.hand, "grasp_frame")
+    if keep.numel():
+        pr = plan_grasp(model, q0.to(robot.dtype), new.to(robot.dtype), cfg.plan)
+        info["status"] = pr.status
+    info["seconds"] = time.perf_counter() - t0
+    res.seconds["refinement"] = info["seconds"]
+    res.evaluation["refine"] = info
+    if pr is None or not pr.success:
+        return first, hand_poses, frames, scores
+    res.evaluation["refined"] = True
+    # a refined grasp keeps the score of the candidate it came from
+    return pr, T[keep], new, scores[:k][keep]
+
+
 # --- the task ----------------------------------------------------------------------------------------------------
 def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robot: Robot, category: str,
                part: int | str, cfg: TaskCfg = TaskCfg(), *, q_scan: Tensor | None = None,
                object_categories: dict[int, str] | None = None, label_names: dict[str, tuple[str, ...]] | None = None,
-               seconds: dict[str, float] | None = None) -> TaskResult:
+               seconds: dict[str, float] | None = None, plan_unobserved: bool = False) -> TaskResult:
     """Plan "grasp the ``category`` by its ``part``" on a segmented scene (module docstring).
 
     Args:
@@ -251,6 +293,9 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
             the clusters' ground-truth categories when ``scene`` is a ``SceneResult`` whose clusters carry them).
         label_names: part names per category (for ``part`` given by name).
         seconds: already measured phase times (e.g. ``fusion``) merged into the result.
+        plan_unobserved: when the ground truth says the object was not observed, still run the pipeline's own
+            stages (the cause stays ``not observed``), so that ``planned`` is what the pipeline saw: the
+            look-again loop (:mod:`bishtorch.task.look_again`) decides from it, never from the ground truth.
 
     Returns:
         :class:`TaskResult` (never raises for bad scene / grid input).
@@ -278,7 +323,7 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
     observed = (not gt) or _gt_observed(clusters, category, obj_cat)
 
     def fail(cause: str, msg: str) -> TaskResult:
-        res.cause, res.message = cause, msg
+        res.cause, res.message = (NOT_OBSERVED if not observed else cause), msg
         res.success = False if gt else None
         return res
 
@@ -288,7 +333,7 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
     if not clusters:
         return fail(NOT_OBSERVED, f"none of the {len(seg.clusters)} clusters has the {MIN_POINTS} points BiSH-PA "
                                   "needs")
-    if not observed:
+    if not observed and not plan_unobserved:
         return fail(NOT_OBSERVED, f"no cluster of a {category} with >= {MIN_POINTS} points (ground truth)")
     target = choose_target(clusters, category)
     if target is None:
@@ -353,18 +398,24 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
         return fail(CLASSIFICATION if wrong_class else MOTION_PLANNING, f"motion planning failed: {e}")
     res.seconds["motion_planning"] = time.perf_counter() - t0
     res.plan_status = pr.status
+    scores = gp.scores[:n_try].repeat_interleave(2)
+    if not pr.success and cfg.refine is not None:
+        pr, hand_poses, frames, scores = _refined_plan(res, pr, model, q_scan[-1], hand_poses, frames, scores,
+                                                       pts, pts[part_rows], cfg, robot)
+        res.plan_status = pr.status
     if not pr.success:
         return fail(CLASSIFICATION if wrong_class else MOTION_PLANNING,
                     f"no collision-free reachable trajectory to any of {n_try} grasps ({pr.status})")
-    g, rank = int(pr.grasp_index), int(pr.grasp_index) // 2
+    g = int(pr.grasp_index)
+    rank = g // 2 if not res.evaluation.get("refined") else -1
     res.planned = True
     res.grasp, res.grasp_frame = hand_poses[g].clone(), frames[g].clone()
-    res.grasp_score, res.grasp_rank = float(gp.scores[rank]), rank
+    res.grasp_score, res.grasp_rank = float(scores[g]), rank
     res.evaluation["grasp_turned"] = bool(g % 2)
     res.trajectory, res.approach_start = pr.q.detach().cpu().clone(), int(pr.approach_start)
     res.evaluation["plan_method"] = pr.method
-    res.message = (f"grasp {rank}{' (turned half a turn)' if g % 2 else ''} (score {res.grasp_score:.3f}) "
-                   f"reached via {pr.method}")
+    res.message = (f"{'refined ' if rank < 0 else ''}grasp {g // 2}{' (turned half a turn)' if g % 2 else ''} "
+                   f"(score {res.grasp_score:.3f}) reached via {pr.method}")
     if not gt:
         return res
     # 5. ground-truth scoring (never used above for planning)
@@ -373,6 +424,9 @@ def grasp_task(scene: SceneResult | tuple, occupancy: OccupancyGrid | None, robo
     if wrong_class:
         return fail(CLASSIFICATION, f"planned a grasp on cluster {target.index}, a "
                                     f"{obj_cat.get(int(target.object_id), 'unknown object')}, not a {category}")
+    if not observed:
+        return fail(NOT_OBSERVED, f"planned a grasp, but no cluster of a {category} has >= {MIN_POINTS} points "
+                                  "(ground truth)")
     if not ev["success"]:
         return fail(SEGMENTATION, f"the closing region holds {ev['closing_points']} points, none of the "
                                   f"{category}'s {part_name} (ground truth)")

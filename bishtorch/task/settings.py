@@ -6,6 +6,7 @@ from bishtorch.grasp import CandidateCfg, HandCfg, QualityCfg
 from bishtorch.pipeline.segmenter import MIN_POINTS
 from bishtorch.plan.collision import CollisionCfg
 from bishtorch.plan.trajopt import PlanCfg
+from bishtorch.task.refine import RefineCfg
 
 __all__ = ["TaskCfg"]
 
@@ -35,6 +36,10 @@ class TaskCfg:
             (module docstring).
         table_keep_height: voxels of the table layer that hold a map point higher than this above the plane
             (an object's bottom) stay obstacles [m].
+        refine: when no candidate can be reached, refine the best ones through the kinematics and plan them
+            (:mod:`bishtorch.task.refine`; beyond the paper); ``None`` = off.
+        unknown_free: treat the grid's unknown voxels as free (an optimistic world: the look-again test of
+            whether only unknown space blocks the grasps); off in every real plan.
     """
 
     hand: HandCfg = field(default_factory=HandCfg.from_gripper)
@@ -50,6 +55,8 @@ class TaskCfg:
     min_cluster_points: int = MIN_POINTS
     table_plane: bool = True
     table_keep_height: float = 0.005
+    refine: RefineCfg | None = None
+    unknown_free: bool = False
 
     def __post_init__(self):
         if self.max_grasps < 1 or self.robot_clear_step_deg <= 0 or self.min_cluster_points < 1:

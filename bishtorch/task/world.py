@@ -14,7 +14,7 @@ import math
 import torch
 from torch import Tensor
 
-from bishtorch.perception.occupancy import OccupancyGrid
+from bishtorch.perception.occupancy import OCCUPIED, OccupancyGrid
 from bishtorch.plan.collision import (
     CollisionModel,
     DistanceField,
@@ -101,7 +101,7 @@ def collision_world(grid: OccupancyGrid, robot: Robot, target_points: Tensor | N
     :class:`~bishtorch.plan.collision.CollisionModel` in the robot's dtype / device."""
     spheres = _spheres(robot)
     res = grid.cfg.resolution
-    mask = obstacle_mask(grid).cpu()
+    mask = ((grid.states() == OCCUPIED) if cfg.unknown_free else obstacle_mask(grid)).cpu()
     if target_points is not None and target_points.numel():
         radius = 2 * res if cfg.clear_radius is None else cfg.clear_radius
         mask = clear_near_points(mask, grid.cfg.lo, res, target_points.detach().cpu().reshape(-1, 3), radius)

@@ -1,5 +1,6 @@
 """grasp_task on a small simulated scene: a mug-handle task that succeeds (checked against the ground truth) and
-each named failure on bad input; plus the target rule, the sphere clearing and the collision world."""
+each named failure on bad input (a planning budget spent included); plus the target rule, the sphere clearing, the
+collision world and the grasp refinement."""
 
 import math
 from dataclasses import replace
@@ -12,6 +13,7 @@ from bishtorch.grasp.quality import closing_region
 from bishtorch.perception.clusters import Segmentation
 from bishtorch.perception.occupancy import OccupancyGrid
 from bishtorch.plan.collision import obstacle_mask
+from bishtorch.plan.trajopt import BUDGET_EXHAUSTED
 from bishtorch.robot import Robot
 from bishtorch.sensor.frames import SurfelMap
 from bishtorch.task import (
@@ -20,13 +22,15 @@ from bishtorch.task import (
     MOTION_PLANNING,
     NOT_OBSERVED,
     SEGMENTATION,
+    RefineCfg,
     TaskError,
     choose_target,
     clear_spheres,
     collision_world,
     grasp_task,
+    refine_grasps,
 )
-from bishtorch.testing.scenes.task import TASK_CFG, build
+from bishtorch.testing.scenes.task import TASK_CFG, build, mug_handle
 
 
 @pytest.fixture(scope="module")
@@ -184,3 +188,44 @@ def test_collision_world_start_free(world, robot):
     assert float(obst[layer].float().mean()) > 0.9 > 0.2 > float((model.field.dist[layer] == 0).float().mean())
     torch.testing.assert_close(model.plane.double(), pl / pl[:3].norm(), atol=1e-6, rtol=0)
     torch.testing.assert_close(model.plane_xy[0].double(), torch.tensor(world["occ"].cfg.lo[:2]).double())
+
+
+def test_planning_budget_spent_is_a_named_failure(world, robot):
+    # a budget spent before the first grasp is planned: no trajectory, the planner's status says why
+    spent = replace(TASK_CFG, plan=replace(TASK_CFG.plan, budget_s=1e-6))
+    r = _run(world, robot, cfg=spent)
+    assert r.cause == MOTION_PLANNING and not r.planned and r.trajectory is None
+    assert r.plan_status == BUDGET_EXHAUSTED and BUDGET_EXHAUSTED in r.message
+
+
+def test_refinement_moves_grasps_back_onto_the_part(world, robot):
+    st, f = world["stages"], world["fused"]
+    mug = mug_handle(world)
+    cl, rows, gp = mug["cluster"], mug["rows"], mug["plan"]
+    model = collision_world(world["occ"], robot, cl.cloud.points, world["scan"].q, TASK_CFG, st.segmentation.plane,
+                            f.points)
+    good = gp.grasps.poses[:4].double()
+    off = good.clone()
+    off[:, :3, 3] -= 0.02 * off[:, :3, 0]                  # 2 cm back along the approach: few part points inside
+    part = f.points[rows].double()
+    count = lambda T: torch.bincount(closing_region(T, part, TASK_CFG.hand)[0], minlength=4)  # noqa: E731
+    r = refine_grasps(off, f.points[rows], f.points, model, world["scan"].q[-1], TASK_CFG.hand,
+                      TASK_CFG.plan.approach_distance, RefineCfg(num_grasps=4))
+    assert r.poses.shape == (4, 4, 4) and r.poses.dtype == torch.float64
+    assert bool((r.cost < r.start_cost).all()) and bool(torch.isfinite(r.cost).all())
+    assert int(count(r.poses).sum()) > int(count(off).sum()) + 40
+    # rigid motions, inside the trust region's reach
+    torch.testing.assert_close(r.poses[:, :3, :3] @ r.poses[:, :3, :3].transpose(1, 2),
+                               torch.eye(3, dtype=torch.float64).expand(4, 3, 3), atol=1e-5, rtol=0)
+    assert float((r.poses[:, :3, 3] - off[:, :3, 3]).norm(dim=1).max()) < 0.06
+
+
+def test_refinement_in_the_task_never_returns_a_colliding_plan(world, robot):
+    # a world never observed (all unknown): every candidate and every refined one fails, by name
+    blind = OccupancyGrid(world["occ"].cfg)
+    cfg = replace(TASK_CFG, refine=RefineCfg(num_grasps=2, iters=5))
+    r = _run(world, robot, cfg=cfg, occ=blind)
+    assert r.cause == MOTION_PLANNING and not r.planned and r.trajectory is None
+    info = r.evaluation["refine"]
+    assert info["refined"] == 4 and 0 <= info["kept"] <= 4 and r.seconds["refinement"] > 0
+    assert not r.evaluation.get("refined")

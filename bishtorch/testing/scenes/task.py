@@ -50,6 +50,23 @@ def build(cup_seed=0, placement_seed=0, scale=MUG_SCALE):
             "segmenter": segmenter}
 
 
+def mug_handle(w: dict) -> dict:
+    """The mug's cluster in ``w`` (:func:`build`), its handle's map rows and the grasp plan on the handle
+    (``{"cluster", "rows", "plan"}``)."""
+    from bishtorch.grasp import plan_grasps
+    from bishtorch.grasp.quality import AnalyticScorer
+
+    st, f = w["stages"], w["fused"]
+    cup = next(c for c in st.clusters if c.category == "cup")
+    cl = st.segmentation.clusters[cup.index]
+    rows = cl.index[cup.labels == 1]
+    mask = torch.zeros(len(f), dtype=torch.bool)
+    mask[rows] = True
+    plan = plan_grasps(f.points, f.normals, mask, TASK_CFG.hand, TASK_CFG.candidates,
+                       AnalyticScorer(TASK_CFG.hand, TASK_CFG.quality))
+    return {"cluster": cl, "rows": rows, "plan": plan}
+
+
 if __name__ == "__main__":   # search helper: which seeds give a successful mug-handle task
     import sys
 

@@ -1,0 +1,121 @@
+"""Look-again views on the task scene scanned along its first 4 poses: a view is chosen within reach, scanned, fused
+and the task rerun; no reachable view is a named failure; a planned task is left alone."""
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from bishtorch.perception.fusion import FusionCfg
+from bishtorch.perception.next_view import NextViewCfg
+from bishtorch.perception.occupancy import build_occupancy
+from bishtorch.perception.stages import fuse_scan
+from bishtorch.robot import Robot
+from bishtorch.scene.noise import NoiseCfg
+from bishtorch.scene.scan import simulate_scan
+from bishtorch.scene.scan_path import ScanPath
+from bishtorch.task import (
+    CAUSES,
+    NO_VIEW,
+    LookAgainCfg,
+    SceneStagesCfg,
+    choose_views,
+    collision_world,
+    grasp_task,
+    look_again,
+    look_again_reason,
+    segment_map,
+)
+from bishtorch.testing.scenes.task import CAM, OCC_CFG, TASK_CFG, build
+
+FUSION = FusionCfg(voxel_size=0.005, pixel_stride=2)
+QUICK = LookAgainCfg(max_views=1, check_unknown=False)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return Robot.load(dtype=torch.float32)
+
+
+@pytest.fixture(scope="module")
+def partial(robot):
+    w = build(0, 0)
+    sub = w["scan"].prefix(4)
+    seg = lambda m, p: segment_map(m, p, w["segmenter"], SceneStagesCfg(fusion=FUSION), w["scene"])  # noqa: E731
+    st = seg(fuse_scan(sub, CAM, FUSION), sub.poses)
+    occ = build_occupancy(sub.frames.depth, sub.poses, CAM, OCC_CFG)
+    res = grasp_task(st, occ, robot, "cup", "handle", TASK_CFG, q_scan=sub.q, object_categories=w["objects"],
+                     plan_unobserved=True)
+    return {"w": w, "sub": sub, "seg": seg, "stages": st, "occ": occ, "res": res}
+
+
+def _again(p, robot, la, res=None):
+    w = p["w"]
+
+    def capture(q):
+        T = robot.frame_pose(q.reshape(1, 6).float(), "camera_optical").double()
+        return simulate_scan(w["scene"], ScanPath(q.reshape(1, 6).double(), T, T), CAM, NoiseCfg(), seed=11)
+
+    import copy
+
+    return look_again(copy.deepcopy(p["res"] if res is None else res), p["stages"], p["sub"], p["occ"], robot, "cup",
+                      "handle", TASK_CFG, la, cam=CAM, capture=capture, fuse=lambda s: fuse_scan(s, CAM, FUSION),
+                      segment=p["seg"], q_moves=p["sub"].q, object_categories=w["objects"])
+
+
+def test_partial_scan_fails_and_asks_to_look_again(partial):
+    r = partial["res"]
+    assert not r.planned and r.num_candidates > 0 and r.plan_status      # the wrist cannot reach behind the mug
+    assert look_again_reason(r) == "grasps blocked"
+
+
+def test_views_within_reach(partial, robot):
+    p = partial
+    world = collision_world(p["occ"], robot, None, p["sub"].q, TASK_CFG, p["stages"].segmentation.plane,
+                            p["stages"].surfels.points)
+    pts = p["stages"].clusters[p["res"].target_cluster].cloud.points
+    ch = choose_views(p["occ"], world, p["sub"].q[-1], pts.amin(0) - 0.1, pts.amax(0) + 0.1, CAM, QUICK)
+    assert ch.candidates == 96 and ch.targets > 0 and ch.q.shape[0] >= 1
+    assert (ch.scores[:-1] >= ch.scores[1:]).all() and float(ch.scores[-1]) >= QUICK.min_score
+    assert bool(robot.within_limits(ch.q, tol=1e-6).all()) and not bool(world.in_collision(ch.q).any())
+    # the camera looks at the region's centre from where IK put it
+    centre = ((pts.amin(0) + pts.amax(0)) / 2).double()
+    to_c = torch.nn.functional.normalize(centre - ch.poses[:, :3, 3].double(), dim=-1)
+    assert bool(((ch.poses[:, :3, 2].double() * to_c).sum(-1) > 0.999).all())
+
+
+def test_one_view_scanned_fused_and_retried(partial, robot):
+    r = _again(partial, robot, QUICK)
+    log = r.evaluation["look_again"]
+    assert log["reason_first"] == "grasps blocked" and len(log["views"]) == 1
+    v = log["views"][0]
+    assert v["score"] >= QUICK.min_score and v["reachable"] >= 1 and {"scan_s", "segment_s"} <= set(v)
+    assert r.evaluation["frames"] == 5                                      # the 4 scan frames + the new view
+    assert r.cause in CAUSES or r.success
+    assert r.seconds["look_again"] > 0
+    if r.planned:                                   # the trajectory starts at the view, not at the scan's end
+        assert not torch.allclose(r.trajectory[0].double(), partial["sub"].q[-1].double(), atol=1e-3)
+
+
+def test_no_reachable_view_is_a_named_failure(partial, robot):
+    far = replace(QUICK, views=NextViewCfg(radii=(1.8,)))        # in the camera's range, out of the arm's reach
+    r = _again(partial, robot, far)
+    assert r.cause == NO_VIEW and r.success is False and not r.planned and r.trajectory is None
+    v = r.evaluation["look_again"]["views"][0]
+    assert v["best_score"] >= QUICK.min_score and v["reachable"] == 0
+    assert r.evaluation["look_again"]["stopped"] == NO_VIEW and r.evaluation["frames"] == 4
+    assert r.evaluation["look_again"]["cause_before"] == partial["res"].cause
+    assert NO_VIEW in r.message
+    # nothing worth seeing (no candidate scores enough): the same named failure, before any IK
+    r = _again(partial, robot, replace(QUICK, min_score=1e9))
+    assert r.cause == NO_VIEW and r.evaluation["look_again"]["views"][0]["reachable"] == 0
+
+
+def test_planned_task_is_left_alone(partial, robot):
+    w = partial["w"]
+    st = w["stages"]
+    ok = grasp_task(st, w["occ"], robot, "cup", "handle", TASK_CFG, q_scan=w["scan"].q, object_categories=w["objects"])
+    assert ok.planned and ok.success
+    r = _again(partial, robot, QUICK, res=ok)
+    assert r.success and r.evaluation["look_again"]["views"] == [] and r.evaluation["look_again"]["stopped"] == "planned"
+    torch.testing.assert_close(r.grasp, ok.grasp)
