@@ -1,6 +1,7 @@
 # bishtorch trials: the paper's 24 part-based grasping trials in simulation (Sec. IV-B, Fig. 11-12, Table IV);
 # TrialsCfg in bishtorch/eval/trials.py. Two procedural objects per scene (target + distractor), scanned once,
-# 25/50/75/100 % prefixes of the scan path fused, grasp_task with the viewpoint-aware filter on and off.
+# 25/50/75/100 % prefixes of the scan path fused, grasp_task with the viewpoint-aware filter on and off, and the
+# additions beyond the paper (variants); every planned grasp also checked in MuJoCo (physics column).
 #   bishtorch trials                                            # 24 trials -> outputs/trials (resumable)
 #   bishtorch trials max_trials=2 camera.width=160 camera.height=120 scan.poses_per_arc=3 out=/tmp/tr
 defaults:
@@ -27,5 +28,12 @@ task:
   max_grasps: 40          # candidates tried by the motion planner, in score order (paper: until one works)
   candidates:
     num_samples: 60
+variants: [filter, no_filter, ompl_budget, look_again, refine]   # the paper's pipeline (filter on / off), then
+                          # + OMPL and a planning budget, + look-again views, + grasp refinement (cumulative)
+paper_sampler: rrt        # sampling fallback of the paper's pipeline (the hand-written RRT-Connect)
+plan_budget_s: 5.0        # planning budget per task from ompl_budget on [s]
+look_again:
+  max_views: 2            # extra views at most
+physics_decompose: coacd  # non-convex part components -> CoACD's convex pieces (cached); or hull
 threads: 1
 progress: true

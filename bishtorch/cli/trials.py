@@ -16,7 +16,8 @@ USAGE = """usage: bishtorch trials [key=value ...]
   bishtorch trials                                   24 trials -> outputs/trials (resumable)
   bishtorch trials max_trials=2 camera_scale=0.25 scan.poses_per_arc=3 image_size=64 out=/tmp/tr   a tiny run
 Keys: out, categories, trials_per_category, parts, fractions, seed, max_trials, camera_scale, camera.*, scan.*,
-      rd_root, rd_fraction, image_size, occupancy.*, task.*, threads, progress"""
+      rd_root, rd_fraction, image_size, occupancy.*, task.*, variants, paper_sampler, plan_budget_s, look_again.*,
+      refine.*, physics.*, physics_decompose, threads, progress"""
 
 
 def make_cfg(d: dict):
@@ -43,14 +44,17 @@ def make_cfg(d: dict):
 
 
 def format_summary(s: dict) -> str:
-    """The summary's three tables as text."""
-    lines = [f"{s['trials']} trials; bank: {'; '.join(s['bank_source'])}", "successes (Fig. 11):"]
-    for k in ("filter", "no_filter"):
-        lines.append(f"  {k:<9} " + "  ".join(f"{lv}%: {n}" for lv, n in s["successes"][k].items()))
+    """The summary's tables as text."""
+    variants = s.get("variants", ["filter", "no_filter"])
+    lines = [f"{s['trials']} trials; bank: {'; '.join(s['bank_source'])}", "successes (Fig. 11; physics in brackets):"]
+    for k in variants:
+        phys = s.get("physics_successes", {}).get(k, {})
+        lines.append(f"  {k:<11} " + "  ".join(f"{lv}%: {n}" + (f" [{phys[lv]}]" if lv in phys else "")
+                                                 for lv, n in s["successes"][k].items()))
     lines.append("failures by cause (Fig. 12):")
-    for k in ("filter", "no_filter"):
+    for k in variants:
         for lv, by in s["failures"][k].items():
-            lines.append(f"  {k:<9} {lv:>3}%: " + ", ".join(f"{c} {n}" for c, n in by.items() if n) or "none")
+            lines.append(f"  {k:<11} {lv:>3}%: " + (", ".join(f"{c} {n}" for c, n in by.items() if n) or "none"))
     lines.append("time per phase, filter on (Table IV):")
     for p, t in s["times"].items():
         if t["n"]:

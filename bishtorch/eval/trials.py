@@ -19,10 +19,28 @@ objects currently in the workspace"). When that dataset is not built, the bank i
 from the same procedural objects (same generator and seeds, complete surfaces rather than scans), minus the
 scene's two; ``bank_source`` in every result says which.
 
+Variants (:data:`VARIANTS`, each a run of every level; ``TrialsCfg.variants`` picks them):
+
+- ``filter`` / ``no_filter``: the paper's pipeline with the viewpoint-aware filter on / off (trajectory
+  optimisation, then the hand-written RRT-Connect, no budget; Fig. 11's two series);
+- ``ompl_budget``: + OMPL's RRT-Connect as the sampling fallback and a planning budget per task
+  (``plan_budget_s``);
+- ``look_again``: + up to ``look_again.max_views`` extra views (:mod:`bishtorch.task.look_again`; the frames
+  are ray-cast from the same scene, with their own noise seed);
+- ``refine``: + grasp refinement through the kinematics when no candidate is reachable
+  (:mod:`bishtorch.task.refine`).
+
+The additions are cumulative and run on the filter-on segmentation of the same fused map; a later variant reuses
+the earlier one's result where it cannot differ (a task the earlier variant planned: look-again and refinement only
+act on a failure). Every planned grasp of every variant is also checked in MuJoCo (``physics``;
+:func:`bishtorch.grasp.physics.simulate_grasp` on the target object's mesh pieces, CoACD-decomposed and cached,
+the table and the gripper at the grasp pose): a second success column beside the geometric one.
+
 Results: one JSON per trial (``<out>/trials/trial_XX.json``, written atomically; a finished trial with the same
-settings key is skipped on a rerun) and ``<out>/summary.json`` (:func:`summarize`): successes per completeness
-level with and without the filter (Fig. 11), failures by cause (Fig. 12), time per phase, mean and std (Table
-IV, over the filter-on runs).
+settings key is skipped on a rerun, so a stopped run resumes) and ``<out>/summary.json`` (:func:`summarize`):
+successes per completeness level and variant (Fig. 11), failures by cause (Fig. 12), physics successes and
+causes, the planner's statuses of the motion-planning failures, what look-again and refinement did and cost, and
+the time per phase, mean and std (Table IV, over the ``filter`` runs).
 """
 
 import hashlib
@@ -31,6 +49,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -38,6 +57,7 @@ from tqdm.auto import tqdm
 
 from bishtorch.data.procedural import CATEGORIES, RD_PROPORTIONS
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
+from bishtorch.grasp.physics import PhysicsCfg, pieces_from_mesh, simulate_grasp
 from bishtorch.perception.clusters import ClusterCfg
 from bishtorch.perception.fusion import FusionCfg
 from bishtorch.perception.occupancy import OccupancyCfg, build_occupancy
@@ -47,26 +67,35 @@ from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
 from bishtorch.provenance import metadata, read_json, write_json
 from bishtorch.scene.noise import NoiseCfg
 from bishtorch.scene.scan import simulate_scan
-from bishtorch.scene.scan_path import ScanPathCfg, make_scan_path, partial_path
+from bishtorch.scene.scan_path import ScanPath, ScanPathCfg, make_scan_path, partial_path
 from bishtorch.scene.tabletop import SceneCfg, make_scene
 from bishtorch.sensor.camera import CameraCfg
 from bishtorch.sensor.frames import SceneError
 from bishtorch.task import (
     CAUSES,
+    MOTION_PLANNING,
+    NO_VIEW,
     NOT_OBSERVED,
     PHASES,
     SceneStagesCfg,
     TaskCfg,
     TaskResult,
+    LookAgainCfg,
+    RefineCfg,
     grasp_task,
+    look_again,
     part_index,
     segment_map,
 )
 
 __all__ = ["TrialsCfg", "TrialSpec", "trial_specs", "bank_clouds", "run_trial", "run_trials", "summarize",
-           "PAPER_PARTS", "level_key"]
+           "PAPER_PARTS", "VARIANTS", "level_key"]
 
 PAPER_PARTS = {"jug": "handle", "cup": "handle", "fourleg": "head", "hammer": "handle"}
+# variant key -> its description, in the order they build on each other
+VARIANTS = {"filter": "paper's pipeline, filter on", "no_filter": "paper's pipeline, filter off",
+            "ompl_budget": "+ OMPL, planning budget", "look_again": "+ look-again views",
+            "refine": "+ grasp refinement"}
 
 
 @dataclass(frozen=True)
@@ -92,6 +121,14 @@ class TrialsCfg:
         scene: table and placement.
         rd_root: the simulated RD-like dataset for the bank; rd_fraction: its level used.
         bank_surfels: surfel sampling of the fallback bank (procedural clouds).
+        variants: the variants run (keys of :data:`VARIANTS`, module docstring).
+        paper_sampler: the sampling fallback of the paper's pipeline (``filter``, ``no_filter``).
+        plan_budget_s: the planning budget of ``ompl_budget`` and after [s].
+        look_again: the look-again views; refine: the grasp refinement.
+        physics: the MuJoCo check (``None`` = no physics column); a hand up to 5 mm inside the object at the
+            start still counts as placed (the grasps come from the fused surface, which lies within a few mm of
+            the mesh, and CoACD's pieces stand up to its concavity threshold outside it); physics_decompose: how
+            non-convex part components become convex pieces (``coacd``, cached, or their ``hull``).
         threads: torch CPU threads (``None`` = leave as is).
         progress: progress bar.
     """
@@ -117,10 +154,22 @@ class TrialsCfg:
     rd_fraction: float = 1.0
     bank_surfels: SurfelCfg = field(default_factory=lambda: SurfelCfg(method="sample", num_points=3000,
                                                                       half_diagonal_m=None, radius_rule="knn"))
+    variants: tuple[str, ...] = tuple(VARIANTS)
+    paper_sampler: Literal["rrt", "ompl"] | None = "rrt"
+    plan_budget_s: float = 5.0
+    look_again: LookAgainCfg = field(default_factory=LookAgainCfg)
+    refine: RefineCfg = field(default_factory=RefineCfg)
+    physics: PhysicsCfg | None = field(default_factory=lambda: PhysicsCfg(max_start_penetration=0.005))
+    physics_decompose: Literal["coacd", "hull"] = "coacd"
     threads: int | None = None
     progress: bool = True
 
     def __post_init__(self):
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown or not self.variants:
+            raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
+        if not self.plan_budget_s > 0:
+            raise ValueError(f"plan_budget_s must be positive, got {self.plan_budget_s}")
         if self.trials_per_category < 1 or not self.categories:
             raise ValueError("need trials_per_category >= 1 and at least one category")
         if len(self.categories) < 2:
@@ -133,6 +182,14 @@ class TrialsCfg:
                 raise ValueError(f"category {c!r} is not one of {sorted(RD_PROPORTIONS)}")
         if not self.fractions or any(not 0 < f <= 1 for f in self.fractions):
             raise ValueError(f"fractions must lie in (0, 1], got {self.fractions}")
+
+    def task_cfg(self, variant: str) -> TaskCfg:
+        """The grasp-and-motion settings of a variant (module docstring)."""
+        plan = self.task.plan
+        if variant in ("filter", "no_filter"):
+            return replace(self.task, plan=replace(plan, sampler=self.paper_sampler, budget_s=None), refine=None)
+        plan = replace(plan, sampler="ompl", budget_s=self.plan_budget_s)
+        return replace(self.task, plan=plan, refine=self.refine if variant == "refine" else None)
 
     def stages(self, view_filter: bool = True) -> SceneStagesCfg:
         """The scene stages of a run, with the viewpoint-aware filter or without (``view_filter=False``)."""
@@ -250,6 +307,19 @@ def run_trial(spec: TrialSpec, cfg: TrialsCfg, path=None, robot=None) -> dict:
     t0 = time.perf_counter()
     scan = simulate_scan(scene, path, cfg.camera, cfg.noise, spec.seed)
     rec["seconds"]["scan"] = time.perf_counter() - t0
+    check = _physics_check(cfg, target, next(o for o in scene.objects if o.category == spec.category), spec)
+    cap_noise = 0
+
+    def capture(q: torch.Tensor):
+        nonlocal cap_noise
+        cap_noise += 1
+        T = robot.frame_pose(q.reshape(1, 6).to(robot.dtype), "camera_optical").detach().double()
+        view = ScanPath(q.reshape(1, 6).double(), T, T, cfg.scan)
+        return simulate_scan(scene, view, cfg.camera, cfg.noise, spec.seed + 7919 * cap_noise)
+
+    def segment(surfels, poses):
+        return segment_map(surfels, poses, segmenter, cfg.stages(True), scene, "record", cfg.task.min_cluster_points)
+
     for frac in cfg.fractions:
         n = len(partial_path(path, frac))
         sub = scan.prefix(n)
@@ -264,27 +334,82 @@ def run_trial(spec: TrialSpec, cfg: TrialsCfg, path=None, robot=None) -> dict:
         t_occ = time.perf_counter() - t0
         gt_points = {} if fused is None else {
             str(o.object_id): int((fused.object_id == o.object_id).sum()) for o in scene.objects}
-        for filt in (True, False):
+        staged: dict[bool, object] = {}
+        done: dict[str, TaskResult] = {}
+        for variant in cfg.variants:
+            filt = variant != "no_filter"
+            tcfg = cfg.task_cfg(variant)
             if fused is None:
                 res = TaskResult(spec.category, *part_index(spec.category, spec.part), success=False,
                                  cause=NOT_OBSERVED, message=f"fusion failed: {why}")
-                clusters_info = []
+                stages = None
             else:
-                stages = segment_map(fused, sub.poses, segmenter, cfg.stages(filt), scene, "record",
-                                     cfg.task.min_cluster_points)
-                res = grasp_task(stages, occ, robot, spec.category, spec.part, cfg.task, q_scan=sub.q,
-                                 object_categories=obj_cat)
-                clusters_info = [{"index": r.index, "points": len(r.cloud), "object_id": r.object_id,
-                                  "purity": r.purity, "category": r.category, "scores": r.scores.tolist(),
-                                  "views": int(r.views.sum())} for r in stages.clusters]
-                if stages.error:
-                    res.evaluation["extraction_error"] = stages.error
+                if filt not in staged:
+                    staged[filt] = segment_map(fused, sub.poses, segmenter, cfg.stages(filt), scene, "record",
+                                               cfg.task.min_cluster_points)
+                stages = staged[filt]
+                res = _variant_result(variant, done, stages, occ, robot, spec, tcfg, cfg, sub, obj_cat, capture,
+                                      segment)
+            done[variant] = res
+            clusters_info = [] if stages is None else [
+                {"index": r.index, "points": len(r.cloud), "object_id": r.object_id, "purity": r.purity,
+                 "category": r.category, "scores": r.scores.tolist(), "views": int(r.views.sum())}
+                for r in stages.clusters]
+            if stages is not None and stages.error:
+                res.evaluation["extraction_error"] = stages.error
             res.seconds.update({"fusion": t_fuse, "occupancy": t_occ})
-            rec["results"].append(_result_row(res, frac, filt, n, {"clusters": clusters_info,
-                                                                   "gt_points": gt_points}))
+            row = _result_row(res, frac, filt, n, {"variant": variant, "clusters": clusters_info,
+                                                   "gt_points": gt_points})
+            if check is not None and res.planned:
+                row["physics"] = check(res.grasp)
+            rec["results"].append(row)
     rec["seconds"]["total"] = time.perf_counter() - t_trial
     rec["complete"] = True
     return rec
+
+
+def _variant_result(variant: str, done: dict, stages, occ, robot, spec: TrialSpec, tcfg: TaskCfg, cfg: TrialsCfg,
+                    sub, obj_cat: dict, capture, segment) -> TaskResult:
+    """One variant's task result on the segmented map (module docstring: a later variant reuses the earlier one's
+    result where it cannot differ)."""
+    import copy
+
+    prev = {"look_again": "ompl_budget", "refine": "look_again"}.get(variant)
+    if prev in done and done[prev].planned:
+        res = copy.deepcopy(done[prev])
+        res.evaluation["reused_from"] = prev
+        return res
+    paper = variant in ("filter", "no_filter")
+    res = grasp_task(stages, occ, robot, spec.category, spec.part, tcfg, q_scan=sub.q, object_categories=obj_cat,
+                     plan_unobserved=not paper)
+    if variant in ("look_again", "refine"):
+        res = look_again(res, stages, sub, occ, robot, spec.category, spec.part, tcfg, cfg.look_again,
+                         cam=cfg.camera, capture=capture, fuse=lambda sc: fuse_scan(sc, cfg.camera, cfg.fusion),
+                         segment=segment,
+                         q_moves=sub.q, object_categories=obj_cat)
+    return res
+
+
+def _physics_check(cfg: TrialsCfg, target, obj, spec: TrialSpec):
+    """``grasp [4, 4] -> physics record`` for the trial's target object (``None`` without physics), memoised on the
+    grasp pose (variants that share a grasp share its simulation)."""
+    if cfg.physics is None:
+        return None
+    pieces = pieces_from_mesh(target.vertices, target.faces, target.face_labels, obj.pose, cfg.physics_decompose)
+    k_part = part_index(spec.category, spec.part)[0]
+    pcfg = replace(cfg.physics, table_height=float(cfg.scene.table_center[2]))
+    memo: dict = {}
+
+    def check(grasp: torch.Tensor) -> dict:
+        key = tuple(round(float(v), 9) for v in grasp.detach().double().flatten().tolist())
+        if key not in memo:
+            r = simulate_grasp(pieces, grasp, k_part, cfg.task.hand, pcfg)
+            memo[key] = {"success": r.success, "cause": r.cause, "message": r.message,
+                         "rise": None if math.isnan(r.rise) else r.rise, "touched_parts": list(r.touched_parts),
+                         "steps": r.steps, "seconds": dict(r.seconds)}
+        return dict(memo[key])
+
+    return check
 
 
 def _trial_file(out: Path, k: int) -> Path:
@@ -333,13 +458,28 @@ def _stats(v: list[float]) -> dict:
     return {"mean_s": float(a.mean()), "std_s": float(a.std(ddof=1)) if len(a) > 1 else 0.0, "n": int(len(a))}
 
 
+def _variant(row: dict) -> str:
+    """A row's variant (files written before the variants existed: by their filter flag)."""
+    return row.get("variant") or ("filter" if row["filter"] else "no_filter")
+
+
+def _count(d: dict, *keys) -> None:
+    for k in keys[:-1]:
+        d = d.setdefault(k, {})
+    d[keys[-1]] = d.get(keys[-1], 0) + 1
+
+
 def summarize(out: str | Path, indices: list[int] | None = None, key: str | None = None) -> dict:
-    """Collect the trial JSONs of ``out`` into the summary (Fig. 11, Fig. 12, Table IV).
+    """Collect the trial JSONs of ``out`` into the summary (Fig. 11, Fig. 12, Table IV, the additions).
 
     Returns:
-        ``{"trials", "levels", "successes": {"filter"|"no_filter": {level: n}}, "successes_by_category":
-        {setting: {category: {level: n}}}, "failures": {setting: {level: {cause: n}}}, "times": {phase:
-        {mean_s, std_s, n}} (filter-on runs), "times_all": (all runs), "bank_source", "parts"}``.
+        ``{"trials", "levels", "variants", "variant_names", "successes": {variant: {level: n}},
+        "successes_by_category": {variant: {category: {level: n}}}, "failures": {variant: {level: {cause: n}}},
+        "physics_successes": {variant: {level: n}}, "physics_failures": {variant: {level: {cause: n}}} (a physics
+        cause for a planned grasp, else the task's cause), "plan_status": {variant: {level: {status: n}}} (the
+        motion-planning failures), "look_again": {variant: {level: {...}}}, "refine": {variant: {level: {...}}},
+        "times": {phase: {mean_s, std_s, n}} (``filter`` runs), "times_all": (all runs), "times_by_variant":
+        {variant: {phase: {mean_s, std_s, n, median_s, max_s}}}, "bank_source", "parts"}``.
     """
     out = Path(out)
     files = sorted((out / "trials").glob("trial_*.json"))
@@ -352,32 +492,82 @@ def summarize(out: str | Path, indices: list[int] | None = None, key: str | None
             continue
         recs.append(r)
     levels = sorted({row["level"] for r in recs for row in r["results"]}, key=float)
-    settings = {"filter": True, "no_filter": False}
-    succ = {s: {lv: 0 for lv in levels} for s in settings}
-    by_cat: dict = {s: {} for s in settings}
-    fail = {s: {lv: {c: 0 for c in CAUSES} for lv in levels} for s in settings}
+    present = {_variant(row) for r in recs for row in r["results"]}
+    variants = [v for v in VARIANTS if v in present] or ["filter", "no_filter"]
+    zero = lambda: {v: {lv: 0 for lv in levels} for v in variants}  # noqa: E731
+    succ, phys = zero(), zero()
+    by_cat: dict = {v: {} for v in variants}
+    fail = {v: {lv: {c: 0 for c in CAUSES} for lv in levels} for v in variants}
+    phys_fail: dict = {v: {lv: {} for lv in levels} for v in variants}
+    status: dict = {v: {lv: {} for lv in levels} for v in variants}
+    la = {v: {lv: {"triggered": 0, "views": 0, "succeeded_after_views": 0, "no_view": 0} for lv in levels}
+          for v in variants}
+    la_choose: list[float] = []
+    la_seconds: dict = {v: [] for v in variants}
+    ref = {v: {lv: {"runs": 0, "planned_refined": 0, "rescued": 0, "physics_rescued": 0} for lv in levels}
+           for v in variants}
+    ref_seconds: dict = {v: [] for v in variants}
     times = {p: [] for p in PHASES}
     times_all = {p: [] for p in (*PHASES, "fusion", "occupancy")}
+    by_variant: dict = {v: {p: [] for p in (*PHASES, "refinement", "look_again")} for v in variants}
     for r in recs:
         cat = r["spec"]["category"]
         for row in r["results"]:
-            s = "filter" if row["filter"] else "no_filter"
-            lv = row["level"]
-            by_cat[s].setdefault(cat, {x: 0 for x in levels})
+            v, lv = _variant(row), row["level"]
+            if v not in succ:
+                continue
+            by_cat[v].setdefault(cat, {x: 0 for x in levels})
             if row["success"]:
-                succ[s][lv] += 1
-                by_cat[s][cat][lv] += 1
+                succ[v][lv] += 1
+                by_cat[v][cat][lv] += 1
             elif row["cause"] in CAUSES:
-                fail[s][lv][row["cause"]] += 1
+                fail[v][lv][row["cause"]] += 1
+            if row["cause"] == MOTION_PLANNING:
+                _count(status[v][lv], row.get("plan_status") or "?")
+            ph = row.get("physics")
+            if ph is not None and ph["success"]:
+                phys[v][lv] += 1
+            else:
+                _count(phys_fail[v][lv], ph["cause"] if ph is not None else (row["cause"] or "not checked"))
+            ev = row.get("evaluation", {})
+            log = ev.get("look_again")
+            if log is not None and "reused_from" not in ev:
+                la_seconds[v].append(row["seconds"].get("look_again", 0.0))
+                if log["reason_first"]:
+                    la[v][lv]["triggered"] += 1
+                la[v][lv]["views"] += sum(1 for x in log["views"] if "scan_s" in x)
+                la[v][lv]["no_view"] += int(log["stopped"] == NO_VIEW)
+                la_choose += [x["choose_s"] for x in log["views"] if "choose_s" in x]
+                if row["success"] and any("scan_s" in x for x in log["views"]):
+                    la[v][lv]["succeeded_after_views"] += 1
+            if "refine" in ev and "reused_from" not in ev:
+                ref[v][lv]["runs"] += 1
+                ref_seconds[v].append(ev["refine"]["seconds"])
+            if ev.get("refined"):
+                ref[v][lv]["planned_refined"] += 1
+                ref[v][lv]["rescued"] += int(bool(row["success"]))
+                ref[v][lv]["physics_rescued"] += int(bool(ph is not None and ph["success"]))
             for p in times_all:
-                v = row["seconds"].get(p)
-                if v is not None and math.isfinite(v):
-                    times_all[p].append(v)
-                    if row["filter"] and p in times:
-                        times[p].append(v)
-    return {"trials": len(recs), "levels": levels, "successes": succ, "successes_by_category": by_cat,
-            "failures": fail, "causes": list(CAUSES), "times": {p: _stats(v) for p, v in times.items()},
-            "times_all": {p: _stats(v) for p, v in times_all.items()},
+                x = row["seconds"].get(p)
+                if x is not None and math.isfinite(x):
+                    times_all[p].append(x)
+                    if v == "filter" and p in times:
+                        times[p].append(x)
+            for p in by_variant[v]:
+                x = row["seconds"].get(p)
+                if x is not None and math.isfinite(x):
+                    by_variant[v][p].append(x)
+    ext = lambda xs: {**_stats(xs), "median_s": float(np.median(xs)) if xs else None,  # noqa: E731
+                      "max_s": float(max(xs)) if xs else None}
+    return {"trials": len(recs), "levels": levels, "variants": variants,
+            "variant_names": {v: VARIANTS[v] for v in variants}, "successes": succ, "successes_by_category": by_cat,
+            "failures": fail, "causes": list(CAUSES), "physics_successes": phys, "physics_failures": phys_fail,
+            "plan_status": status, "look_again": la, "look_again_choose_s": ext(la_choose),
+            "look_again_seconds": {v: ext(x) for v, x in la_seconds.items() if x}, "refine": ref,
+            "refine_seconds": {v: ext(x) for v, x in ref_seconds.items() if x},
+            "times": {p: _stats(x) for p, x in times.items()},
+            "times_all": {p: _stats(x) for p, x in times_all.items()},
+            "times_by_variant": {v: {p: ext(x) for p, x in d.items()} for v, d in by_variant.items()},
             "bank_source": sorted({r.get("bank_source", "") for r in recs}),
             "parts": {r["spec"]["category"]: r["spec"]["part"] for r in recs},
             "label_names": {c: list(CATEGORIES[c]) for c in CATEGORIES}}

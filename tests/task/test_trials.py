@@ -1,18 +1,25 @@
 """The grasping-trials runner on 2 tiny trials (small camera, 4 scan poses, 32 px bank): per-trial JSON, the
-summary's tables, and resume (finished trials are skipped)."""
+summary's tables (variants, physics column), resume (finished trials are skipped); the physics check of a model
+that does not compile is a named failure."""
 
+from types import SimpleNamespace
+
+import numpy as np
 import pytest
+import torch
 
 from bishtorch.data.surfels import SurfelCfg
-from bishtorch.eval.trials import TrialsCfg, run_trials, summarize, trial_specs
+from bishtorch.eval.trials import VARIANTS, TrialsCfg, TrialSpec, _physics_check, run_trials, summarize, trial_specs
 from bishtorch.grasp import CandidateCfg
+from bishtorch.grasp.physics import COMPILE_FAILED, side_grasp
 from bishtorch.perception.occupancy import OccupancyCfg
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import SegmenterCfg
 from bishtorch.scene.scan_path import ScanPathCfg
 from bishtorch.sensor.camera import CameraCfg
-from bishtorch.task import CAUSES, PHASES, TaskCfg
+from bishtorch.structures import LabeledMesh
+from bishtorch.task import CAUSES, PHASES, LookAgainCfg, RefineCfg, TaskCfg
 
 
 def tiny(out, **kw) -> TrialsCfg:
@@ -24,7 +31,8 @@ def tiny(out, **kw) -> TrialsCfg:
                      task=TaskCfg(max_grasps=3, candidates=CandidateCfg(num_samples=10)),
                      rd_root=str(out / "no_rd"), bank_surfels=SurfelCfg(method="sample", num_points=300,
                                                                         half_diagonal_m=None, radius_rule="knn"),
-                     progress=False, **kw)
+                     variants=("filter", "refine"), look_again=LookAgainCfg(max_views=1),
+                     refine=RefineCfg(num_grasps=2, iters=5), physics_decompose="hull", progress=False, **kw)
 
 
 def test_specs_paper_layout():
@@ -46,11 +54,21 @@ def test_two_tiny_trials_and_resume(tmp_path):
     assert s["levels"] == ["50", "100"] and "procedural" in s["bank_source"][0]
     files = sorted((tmp_path / "trials").glob("trial_*.json"))
     assert [f.name for f in files] == ["trial_00.json", "trial_01.json"]
-    # every (trial, level, filter) run is either a success or one named failure
-    for setting in ("filter", "no_filter"):
+    assert s["variants"] == ["filter", "refine"] and set(s["variant_names"]) == set(s["variants"])
+    # every (trial, level, variant) run is either a success or one named failure, geometrically and in physics
+    for setting in s["variants"]:
         for lv in s["levels"]:
             n_fail = sum(s["failures"][setting][lv][c] for c in CAUSES)
             assert s["successes"][setting][lv] + n_fail == 2
+            assert s["physics_successes"][setting][lv] + sum(s["physics_failures"][setting][lv].values()) == 2
+    # every planned grasp was simulated; the paper's pipeline never looks again nor refines
+    import json
+    rows = [row for f in sorted((tmp_path / "trials").glob("trial_*.json")) for row in json.loads(f.read_text())[
+        "results"]]
+    assert len(rows) == 2 * 2 * 2 and all(("physics" in r) == r["planned"] for r in rows)
+    assert all("look_again" in r["evaluation"] for r in rows if r["variant"] == "refine")
+    assert not any("look_again" in r["evaluation"] or "refine" in r["evaluation"] for r in rows
+                   if r["variant"] != "refine")
     assert set(s["times"]) == set(PHASES) and s["times"]["cluster_extraction"]["n"] == 4
     assert (tmp_path / "summary.json").is_file()
     assert s["setup"] == {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
@@ -66,3 +84,26 @@ def test_two_tiny_trials_and_resume(tmp_path):
     files[1].unlink()
     assert run_trials(cfg)["ran"] == 1
     assert summarize(tmp_path, key="other")["trials"] == 0
+
+
+def test_variant_settings():
+    cfg = TrialsCfg()
+    assert cfg.variants == tuple(VARIANTS)
+    paper, added = cfg.task_cfg("filter"), cfg.task_cfg("refine")
+    assert paper.plan.sampler == "rrt" and paper.plan.budget_s is None and paper.refine is None
+    assert cfg.task_cfg("ompl_budget").plan.sampler == "ompl" and cfg.task_cfg("look_again").refine is None
+    assert added.plan.budget_s == cfg.plan_budget_s and added.refine == cfg.refine
+    with pytest.raises(ValueError, match="unknown variants"):
+        TrialsCfg(variants=("filter", "teleport"))
+
+
+def test_physics_of_a_model_that_does_not_compile_is_named():
+    # a flat "object" (all vertices in one plane): no convex hull, MuJoCo refuses the mesh
+    v = np.array([[0.9, 0.0, 0.05], [0.95, 0.0, 0.05], [0.9, 0.05, 0.05], [0.95, 0.05, 0.05]])
+    f = np.array([[0, 1, 2], [1, 3, 2], [0, 2, 1], [1, 2, 3]])
+    mesh = LabeledMesh("cup_flat", "cup", v, f, np.array([1, 1, 1, 1]), ("body", "handle"))
+    check = _physics_check(TrialsCfg(physics_decompose="hull"), mesh, SimpleNamespace(pose=np.eye(4)),
+                           TrialSpec(0, "cup", "handle", "cup_flat", "jug_0000", 0))
+    out = check(torch.from_numpy(side_grasp((0.92, 0.02, 0.05))))
+    assert out["cause"] == COMPILE_FAILED and out["success"] is False and out["message"]
+    assert TrialsCfg(physics=None) and _physics_check(TrialsCfg(physics=None), mesh, None, None) is None
