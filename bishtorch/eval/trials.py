@@ -28,11 +28,12 @@ Variants (:data:`VARIANTS`, each a run of every level; ``TrialsCfg.variants`` pi
 - ``look_again``: + up to ``look_again.max_views`` extra views (:mod:`bishtorch.task.look_again`; the frames
   are ray-cast from the same scene, with their own noise seed);
 - ``refine``: + grasp refinement through the kinematics when no candidate is reachable
-  (:mod:`bishtorch.task.refine`).
+  (:mod:`bishtorch.task.refine`), as the last resort: a task the ``look_again`` variant planned keeps that result;
+  the others are run again with refinement at every attempt (before each look-again view).
 
-The additions are cumulative and run on the filter-on segmentation of the same fused map; a later variant reuses
-the earlier one's result where it cannot differ (a task the earlier variant planned: look-again and refinement only
-act on a failure). Every planned grasp of every variant is also checked in MuJoCo (``physics``;
+The additions are cumulative and run on the filter-on segmentation of the same fused map; ``look_again`` keeps the
+``ompl_budget`` result of a task that one planned (it only acts on a failure), ``refine`` the ``look_again`` one
+(``evaluation["reused_from"]`` says so). Every planned grasp of every variant is also checked in MuJoCo (``physics``;
 :func:`bishtorch.grasp.physics.simulate_grasp` on the target object's mesh pieces, CoACD-decomposed and cached,
 the table and the gripper at the grasp pose): a second success column beside the geometric one.
 
@@ -370,8 +371,8 @@ def run_trial(spec: TrialSpec, cfg: TrialsCfg, path=None, robot=None) -> dict:
 
 def _variant_result(variant: str, done: dict, stages, occ, robot, spec: TrialSpec, tcfg: TaskCfg, cfg: TrialsCfg,
                     sub, obj_cat: dict, capture, segment) -> TaskResult:
-    """One variant's task result on the segmented map (module docstring: a later variant reuses the earlier one's
-    result where it cannot differ)."""
+    """One variant's task result on the segmented map (module docstring: a planned task of the variant before is
+    kept)."""
     import copy
 
     prev = {"look_again": "ompl_budget", "refine": "look_again"}.get(variant)

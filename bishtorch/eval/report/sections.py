@@ -317,6 +317,8 @@ def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
     s = rt.load_summary(Path(path))
     doc.h(2, "Grasping trials (Fig. 11, Fig. 12, Table IV)")
     parts = ", ".join(f"{c}: {p}" for c, p in s.get("parts", {}).items())
+    vs = rt.variants(s)
+    extra = [n for k, n in vs if k not in dict(rt.SETTINGS)]
     doc.p(f"Simulated tabletop scenes (not the paper's robot): {s['trials']} tasks, each at "
           f"{', '.join(s['levels'])} % of the scan path with the viewpoint-aware filter on and off; parts {parts}; "
           f"bank: {'; '.join(s.get('bank_source', []))}. A task succeeds when the closing region of the chosen "
@@ -325,15 +327,37 @@ def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
           + ("" if "setup" not in s else
              f" Camera {s['setup']['camera']} px, {s['setup']['scan_poses']} scan poses, R_octree "
              f"{100 * s['setup']['r_octree_m']:g} cm, up to {s['setup']['max_grasps']} candidates tried in score "
-             "order (each also turned half a turn about its approach)."))
-    rows = [[setting, *(str(s["successes"][key][lv]) for lv in s["levels"])]
-            for key, setting in rt.SETTINGS if key in s["successes"]]
-    doc.table([f"successes (of {s['trials']})", *(f"{lv} %" for lv in s["levels"])], rows)
+             "order (each also turned half a turn about its approach).")
+          + ("" if not extra else
+             " Beyond the paper, on the filter-on segmentation of the same maps and cumulative: "
+             + "; ".join(extra) + " (OMPL's RRT-Connect as the sampling fallback and a planning budget per task; "
+             "extra eye-in-hand views chosen by a next-best-view score on the occupancy grid when the part is not "
+             "found or only unknown space blocks its grasps; the best candidates refined by gradient steps through "
+             "the kinematics when none is reachable, as the last resort on the tasks look-again did not plan).")
+          + ("" if "physics_successes" not in s else
+             " In brackets, the physics check of every planned grasp in MuJoCo (the target object's mesh in "
+             "convex pieces, the table and the gripper at the grasp pose: close, lift 10 cm, success when the "
+             "object rises with the hand and the fingers touch the part); an unplanned task fails it too."))
+    header, rows = rt.success_rows(s)
+    doc.table(header, rows)
     with tempfile.TemporaryDirectory() as tmp:
         f11 = rt.plot_fig11(s, Path(tmp) / "fig11.png", paper.data).read_bytes()
         f12 = rt.plot_fig12(s, Path(tmp) / "fig12.png", paper.data).read_bytes()
     doc.images([figure("figures/trials_fig11.png", f11, "Successful grasps vs scan completeness (Fig. 11)"),
                 figure("figures/trials_fig12.png", f12, "Failures by first cause (Fig. 12)")])
+    header, rows = rt.failure_rows(s)
+    doc.p("Failures per variant and level (Fig. 12's counts; motion planning with the planner's statuses) and, for "
+          "the physics column, the MuJoCo causes of the planned grasps beside the causes of the unplanned tasks.")
+    doc.table(header, rows)
+    header, rows = rt.additions_rows(s)
+    if rows:
+        doc.p("Look-again and refinement: tasks that looked again (the pipeline's own reason, never the ground "
+              "truth), views scanned, successes after views, tasks left without a reachable view; refinement "
+              "runs and the successes whose grasp came from a refined candidate (rescued), in physics in "
+              "brackets." + ("" if not (t := s.get("look_again_choose_s", {})).get("n") else
+                             f" A view choice took {t['median_s']:.2f} s median (max {t['max_s']:.2f} s, "
+                             f"n = {t['n']})."))
+        doc.table(header, rows)
     header, t4, note = rt.table_iv_rows(s, paper.data)
     doc.p("Table IV: time per phase. " + note)
     doc.table(header, t4)
