@@ -100,8 +100,8 @@ def region_of_interest(stages: SceneResult, res: TaskResult, margin: float) -> t
     seg = stages.segmentation
     if seg is None or not seg.clusters:
         return None
-    if 0 <= res.target_cluster < len(stages.clusters):
-        pts = stages.clusters[res.target_cluster].cloud.points
+    if 0 <= res.target_cluster < len(seg.clusters):          # an index into the segmentation's clusters
+        pts = seg.clusters[res.target_cluster].cloud.points
     else:
         pts = torch.cat([c.cloud.points for c in seg.clusters])
     return pts.amin(0) - margin, pts.amax(0) + margin

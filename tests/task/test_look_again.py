@@ -73,7 +73,7 @@ def test_views_within_reach(partial, robot):
     p = partial
     world = collision_world(p["occ"], robot, None, p["sub"].q, TASK_CFG, p["stages"].segmentation.plane,
                             p["stages"].surfels.points)
-    pts = p["stages"].clusters[p["res"].target_cluster].cloud.points
+    pts = p["stages"].segmentation.clusters[p["res"].target_cluster].cloud.points
     ch = choose_views(p["occ"], world, p["sub"].q[-1], pts.amin(0) - 0.1, pts.amax(0) + 0.1, CAM, QUICK)
     assert ch.candidates == 96 and ch.targets > 0 and ch.q.shape[0] >= 1
     assert (ch.scores[:-1] >= ch.scores[1:]).all() and float(ch.scores[-1]) >= QUICK.min_score
@@ -119,3 +119,22 @@ def test_planned_task_is_left_alone(partial, robot):
     r = _again(partial, robot, QUICK, res=ok)
     assert r.success and r.evaluation["look_again"]["views"] == [] and r.evaluation["look_again"]["stopped"] == "planned"
     torch.testing.assert_close(r.grasp, ok.grasp)
+
+
+def test_region_of_interest_is_the_target_clusters_box():
+    from types import SimpleNamespace as NS
+
+    from bishtorch.task import TaskResult
+    from bishtorch.task.look_again import region_of_interest
+
+    a, b = torch.tensor([[0.0, 0.0, 0.0], [0.1, 0.1, 0.1]]), torch.tensor([[1.0, 1.0, 0.0], [1.2, 1.1, 0.3]])
+    # cluster 0 was skipped (too small for BiSH-PA): the target index still names the segmentation's cluster 1
+    stages = NS(segmentation=NS(clusters=[NS(cloud=NS(points=a)), NS(cloud=NS(points=b))]), clusters=[NS()])
+    res = TaskResult("cup", 1, "handle", target_cluster=1)
+    lo, hi = region_of_interest(stages, res, 0.05)
+    torch.testing.assert_close(lo, torch.tensor([0.95, 0.95, -0.05]))
+    torch.testing.assert_close(hi, torch.tensor([1.25, 1.15, 0.35]))
+    lo, hi = region_of_interest(stages, TaskResult("cup", 1, "handle"), 0.0)         # no target: every cluster
+    torch.testing.assert_close(lo, torch.zeros(3))
+    torch.testing.assert_close(hi, torch.tensor([1.2, 1.1, 0.3]))
+    assert region_of_interest(NS(segmentation=None), res, 0.1) is None
