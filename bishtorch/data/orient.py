@@ -4,6 +4,9 @@ BiSH is not rotation invariant and the PSB models are not all consistently orien
 rotates a cloud into its principal axes, using the points only (never labels): the axis of largest variance
 becomes x, the next y; each axis points towards the side with the larger third moment (skewness), and
 ``z = x cross y`` keeps the frame right-handed. Rotation is about the centroid, which stays where it was.
+
+:func:`yaw_cloud` turns a cloud about the vertical axis (the pose-robustness protocol, ``protocol.yaw_deg``, and
+the segmenter's yaw search, ``bish.yaw_search_deg``).
 """
 
 import torch
@@ -35,3 +38,31 @@ def canonical_frame(cloud: SurfelCloud) -> SurfelCloud:
     mean = cloud.points.mean(0)
     return SurfelCloud(cloud.name, cloud.category, (cloud.points - mean) @ R.T + mean, cloud.normals @ R.T,
                        cloud.radii, cloud.labels, cloud.label_names)
+
+
+def yaw_rotation(deg: float, dtype: torch.dtype = torch.float32, device=None) -> Tensor:
+    """``[3, 3]`` rotation by ``deg`` degrees about the world ``+z`` axis (counter-clockwise seen from ``+z``).
+
+    ``+z`` is the polar axis of the view grid (:mod:`bishtorch.pipeline.views`): a turn by a multiple of the grid's
+    azimuth step maps its views onto its views.
+    """
+    a = torch.deg2rad(torch.tensor(float(deg), dtype=torch.float64))
+    c, s = float(a.cos()), float(a.sin())
+    return torch.tensor([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=dtype, device=device)
+
+
+def yaw_cloud(cloud: SurfelCloud, deg: float) -> SurfelCloud:
+    """The cloud turned by ``deg`` degrees about the vertical (``+z``) axis through its bounding-box centre.
+
+    Points ``[N, 3]`` and normals ``[N, 3]`` turn; radii, labels and the point order stay, so index images of the
+    turned cloud index the same points. ``deg == 0`` returns ``cloud`` itself.
+    """
+    if not torch.isfinite(torch.tensor(float(deg))):
+        raise ValueError(f"yaw_cloud: angle must be finite, got {deg}")
+    if deg == 0:
+        return cloud
+    R = yaw_rotation(deg, cloud.points.dtype, cloud.points.device)
+    p = cloud.points
+    centre = (p.amin(0) + p.amax(0)) / 2 if len(p) else torch.zeros(3, dtype=p.dtype, device=p.device)
+    return SurfelCloud(cloud.name, cloud.category, (p - centre) @ R.T + centre, cloud.normals @ R.T, cloud.radii,
+                       cloud.labels, cloud.label_names)

@@ -28,6 +28,12 @@ file's ``not_observed`` instead of ``clouds``. Each cloud's record then also hol
 non-empty silhouette) and ``filter_fallback`` (the filter accepted no view and fell back to all). With both options
 off nothing of this runs and the fold files are as before.
 
+Pose-robustness protocol (option ``yaw_deg`` of :class:`ProtocolCfg`, beyond the paper): every test cloud is turned
+about the vertical axis by ``yaw_deg`` (:func:`~bishtorch.data.orient.yaw_cloud`) before it is rendered and cut at
+test time; the bank is unchanged. At a multiple of the view grid's 45-degree azimuth step the views land on views
+again. With the segmenter's yaw search (``bish.yaw_search_deg``) the test cloud is rendered and cut at each turn
+(timed in ``render`` and ``cut``) and each record holds the kept turn (``turn_deg``).
+
 Outputs (atomic JSON, resumable): ``run.json``, ``folds/rXX_fY.json`` per finished fold (a fold that crashes
 writes its traceback and the others go on), ``examples/<name>.npz`` for a few clouds per category and
 ``summary.json`` (:mod:`bishtorch.eval.summary`). A fold whose file exists is not recomputed.
@@ -47,6 +53,7 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from bishtorch.data.dataset import Fold, ObjectDataset, stratified_folds
+from bishtorch.data.orient import yaw_cloud
 from bishtorch.device import synchronize
 from bishtorch.ops.slabs import cut_slabs_hv
 from bishtorch.pipeline.bank import ImageBank, render_bank_views
@@ -73,6 +80,8 @@ class ProtocolCfg:
         test_fraction: completeness level of the test clouds (module docstring); ``None`` = the dataset's own
             clouds. Needs a dataset with scan levels (``data=rd_sim``).
         view_filter: mask each test cloud's views with the viewpoint-aware filter (its scan poses and scene map).
+        yaw_deg: turn every test cloud by this angle (degrees) about the vertical axis; the bank is unchanged
+            (module docstring). 0 = the paper's protocol.
     """
 
     folds: int = 4
@@ -82,10 +91,15 @@ class ProtocolCfg:
     batch_clouds: int = 4
     test_fraction: float | None = None
     view_filter: bool = False
+    yaw_deg: float = 0.0
 
     def __post_init__(self):
         if self.test_fraction is not None and not 0 < self.test_fraction <= 1:
             raise ValueError(f"test_fraction must be in (0, 1] or None, got {self.test_fraction}")
+        if not -360.0 <= self.yaw_deg <= 360.0:
+            raise ValueError(f"yaw_deg must be in [-360, 360] degrees, got {self.yaw_deg}")
+        if self.yaw_deg and self.view_filter:
+            raise ValueError("yaw_deg cannot be combined with view_filter (a turned cloud leaves its scan poses)")
 
     @property
     def completeness(self) -> bool:
@@ -188,28 +202,32 @@ class TestCloud(NamedTuple):
 
 
 def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj: int,
-                   test_cloud: TestCloud | None = None) -> CloudResult:
+                   test_cloud: TestCloud | None = None, yaw_deg: float = 0.0) -> CloudResult:
     """Categorize and segment object ``obj`` of the store (its cloud ``cloud``) with a fold's segmenter;
-    ``test_cloud`` (completeness protocol) replaces the cloud, its slabs and its views."""
+    ``test_cloud`` (completeness protocol) replaces the cloud, its slabs and its views; ``yaw_deg`` turns the test
+    cloud (pose-robustness protocol)."""
     tc = test_cloud or TestCloud(cloud, True, None, 0.0, {})
     dev = seg.bank.labels.device
-    cloud = tc.cloud
+    cloud = yaw_cloud(tc.cloud, yaw_deg)
+    turns = seg.cfg.bish.yaw_turns
+    own = tc.own and yaw_deg == 0 and turns == (0.0,)
     t0 = time.perf_counter()
-    index = render_views(CloudBatch.from_clouds([cloud]), seg.cfg.views, seg.cfg.render).index  # [1, V, H, W]
+    batch = CloudBatch.from_clouds([yaw_cloud(cloud, a) for a in turns])
+    index = render_views(batch, seg.cfg.views, seg.cfg.render).index  # [n, V, H, W], n turns
     synchronize(dev)
     tr = time.perf_counter()
-    if tc.own:
+    if own:
         h, v, cut0 = store.test_h[obj], store.test_v[obj], store.cut_s[obj]
     else:
         h, v = cut_slabs_hv((index >= 0).flatten(0, 1), seg.cfg.bish.k_test, seg.cfg.bish.mode)
         cut0 = 0.0
     test = seg.test_views(index, h, v, views=tc.views)
     t1 = time.perf_counter()
-    scores = seg.categorize_views(test)
+    entry, scores = seg.pick_turn(seg.categorize_views(test))
     c = int(scores[0].argmin())
     synchronize(dev)
     t2 = time.perf_counter()
-    pred = seg.segment_views(cloud, test, 0, c)
+    pred = seg.segment_views(cloud, test, int(entry[0]), c)
     labels = pred.labels.cpu()
     t3 = time.perf_counter()
     gt = cloud.labels.cpu()
@@ -221,6 +239,8 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
     record = {"name": cloud.name, "category": cloud.category, "predicted": pred.category,
               "num_points": int(known.sum()),
               "num_correct": int((labels[known] == gt[known]).sum()) if right else None, "time_s": times}
+    if yaw_deg or len(turns) > 1:
+        record.update({"yaw_deg": yaw_deg, "turn_deg": pred.turn_deg})
     if test_cloud is None:
         return CloudResult(record, labels)
     record.update({**tc.info, "views_used": int(test.valid.sum())})
@@ -277,8 +297,9 @@ def _num_views(cfg: SegmenterCfg) -> int:
 
 
 def run_fold(store: ViewStore, dataset: ObjectDataset, fold: Fold, cfg: SegmenterCfg, device: torch.device,
-             progress: bool = False, on_cloud=None, tests: _TestLevel | None = None) -> dict:
-    """Evaluate the test objects of one fold; ``on_cloud(obj, CloudResult)`` is called after each.
+             progress: bool = False, on_cloud=None, tests: _TestLevel | None = None, yaw_deg: float = 0.0) -> dict:
+    """Evaluate the test objects of one fold; ``on_cloud(obj, CloudResult)`` is called after each; ``yaw_deg`` turns
+    every test cloud (pose-robustness protocol).
 
     ``tests`` (completeness protocol) gives each test object's cloud, slabs and views; objects it has not
     observed are listed under ``not_observed``.
@@ -290,7 +311,7 @@ def run_fold(store: ViewStore, dataset: ObjectDataset, fold: Fold, cfg: Segmente
     records, unseen = [], []
     for obj in tqdm(fold.test.tolist(), desc="clouds", unit="cloud", leave=False, disable=not progress):
         if tests is None:
-            res = evaluate_cloud(seg, store, dataset.cloud(obj).to(device), obj)
+            res = evaluate_cloud(seg, store, dataset.cloud(obj).to(device), obj, yaw_deg=yaw_deg)
         else:
             tc = tests.get(obj, cfg, device)
             if tc is None:
@@ -345,8 +366,10 @@ def run_cross_validation(dataset: ObjectDataset, cfg: SegmenterCfg, protocol: Pr
                 "test": [dataset.names[i] for i in fold.test]}
         if tests is not None:
             head |= {"test_fraction": tests.fraction, "view_filter": tests.view_filter}
+        if protocol.yaw_deg:
+            head["yaw_deg"] = protocol.yaw_deg
         try:
-            out = run_fold(store, dataset, fold, cfg, device, progress, save_example, tests)
+            out = run_fold(store, dataset, fold, cfg, device, progress, save_example, tests, protocol.yaw_deg)
             write_json(path, {**head, **out, "error": None})
         except Exception:  # noqa: BLE001 - a crashed fold is recorded, the others go on
             write_json(path, {**head, "clouds": [], "error": traceback.format_exc()})

@@ -25,6 +25,8 @@ def describe(cfg, dataset) -> dict:
     if cfg.protocol.completeness:              # only then: runs without the options keep their run.json as before
         protocol |= {"test_fraction": cfg.protocol.test_fraction, "view_filter": cfg.protocol.view_filter,
                      "bank_fraction": getattr(dataset, "fraction", None)}
+    if cfg.protocol.yaw_deg:                   # likewise: only runs with turned test clouds record it
+        protocol["yaw_deg"] = cfg.protocol.yaw_deg
     return {
         "experiment": cfg.experiment_name, "table": cfg.table, "name": cfg.name,
         "dataset": {"name": cfg.data.name, "source": cfg.data.source, "categories": dataset.categories,
@@ -98,6 +100,12 @@ def _notes(cfg, dataset) -> list[str]:
         notes.append(f"{_num_views(cfg)} virtual views on a grid with the released 40-view grid's rule (one "
                      "angular step in elevation and azimuth, poles included: 60 degrees gives 24 views, 36 degrees "
                      "60); the paper does not say how its 24 and 60 views were placed")
+    if cfg.protocol.yaw_deg:
+        notes.append(f"pose robustness: every test cloud turned {cfg.protocol.yaw_deg:g} degrees about the vertical "
+                     "axis, the bank unchanged (not in the paper)")
+    if cfg.bish.yaw_search_deg:
+        notes.append(f"yaw search: each test cloud rendered at the turns {list(cfg.bish.yaw_search_deg)} degrees, "
+                     "the best-scoring kept (not in the paper)")
     if cfg.bish.mode == "clean":
         notes.append("clean mode: the released code's quirks fixed (bish_spec.md section 11)")
     if cfg.data.orientation != "as_distributed":

@@ -3,19 +3,26 @@
 ``BishSegmenter.build(clouds, cfg)`` renders and indexes labelled clouds into an :class:`ImageBank`;
 ``categorize`` scores test clouds against the prototypes of every category, ``segment`` transfers part labels
 from the best-matching bank view of each test view and fuses them on the points, ``predict`` does both.
+
+Yaw search (``BishCfg.yaw_search_deg``, beyond the paper): each test cloud is rendered turned about the vertical
+axis by every angle of the list; the turn whose best category score is smallest is kept (ties: the first angle)
+and segmented. A cloud turned by an angle between the bank's azimuth steps is matched against views that fall
+between the bank's; one of the turns brings its views back within half a search step of the bank's.
 """
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
+from bishtorch.data.orient import yaw_cloud
 from bishtorch.ops.image_distance import image_distance, prepare_slabs
 from bishtorch.ops.slab_dp import INF_COST
 from bishtorch.ops.slabs import SlabsHV, cut_slabs_hv
 from bishtorch.pipeline.bank import BankCfg, ImageBank
-from bishtorch.pipeline.match import argmin_first, category_scores, select_slabs
+from bishtorch.pipeline.match import category_scores, select_slabs
 from bishtorch.pipeline.render import RenderCfg, render_views
 from bishtorch.pipeline.transfer import fuse, transfer_and_vote, vote_order
 from bishtorch.pipeline.views import ViewsCfg
@@ -37,6 +44,10 @@ class BishCfg:
         fusion: ``"knn"`` (the released code's smoothing) or ``"graphcut"`` (alpha-expansion, Potts).
         graphcut_k, graphcut_lambda: kNN graph size and Potts weight of the graph cut.
         max_bytes: memory bound of the distance computation (chunked over bank images).
+        top_k: retrieval: the ``k`` best bank views of each test view transfer and vote (paper: 1), the ``j``-th
+            weighted by ``(1 + d_1) / (1 + d_j)`` (its distance ``d_j`` against the best one's ``d_1``).
+        yaw_search_deg: yaw search (module docstring): the turns tried, in degrees; ``()`` = off (the paper). With
+            the bank's 45-degree azimuth step, ``(0, 15, 30)`` leaves every cloud within 7.5 degrees of a view.
     """
 
     k_test: int = 10
@@ -46,6 +57,21 @@ class BishCfg:
     graphcut_k: int = 10
     graphcut_lambda: float = 0.5
     max_bytes: int = 2**31
+    top_k: int = 1
+    yaw_search_deg: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        if self.top_k < 1:
+            raise ValueError(f"top_k must be >= 1, got {self.top_k}")
+        self.yaw_search_deg = tuple(float(a) for a in self.yaw_search_deg)
+        if not all(math.isfinite(a) for a in self.yaw_search_deg) or len(set(self.yaw_search_deg)) != len(
+                self.yaw_search_deg):
+            raise ValueError(f"yaw_search_deg must hold distinct finite angles, got {self.yaw_search_deg}")
+
+    @property
+    def yaw_turns(self) -> tuple[float, ...]:
+        """The turns every test cloud is rendered at: ``yaw_search_deg``, or ``(0,)`` when the search is off."""
+        return self.yaw_search_deg or (0.0,)
 
 
 @dataclass
@@ -75,6 +101,7 @@ class Prediction(NamedTuple):
         labels_voted: ``[N]`` labels after voting and 1-NN fill, before fusion.
         matches: ``[V]`` bank image matched by each test view (-1 for unused views).
         match_dist: ``[V]`` their distances.
+        turn_deg: the yaw search's kept turn of the cloud (degrees; 0 when the search is off).
     """
 
     category: str
@@ -83,6 +110,7 @@ class Prediction(NamedTuple):
     labels_voted: Tensor
     matches: Tensor
     match_dist: Tensor
+    turn_deg: float = 0.0
 
 
 class BishSegmenter:
@@ -109,16 +137,26 @@ class BishSegmenter:
     def render_test(self, clouds: list[SurfelCloud], views: Tensor | None = None) -> TestViews:
         """Render test clouds into index images and cut them into ``k_test`` slabs.
 
+        With the yaw search on, each cloud is rendered at each of the ``n = len(yaw_search_deg)`` turns: batch
+        entry ``b * n + k`` is cloud ``b`` turned by angle ``k`` (its index images index the cloud's own points).
+
         Args:
             clouds: ``B`` test clouds.
-            views: optional ``[V]`` (or ``[B, V]``) bool mask of the virtual views to use (viewpoint-aware filter).
+            views: optional ``[V]`` (or ``[B, V]``) bool mask of the virtual views to use (viewpoint-aware filter;
+                not with the yaw search, since a turn moves the views the mask was computed for).
+
+        Returns:
+            :class:`TestViews` of ``B * n`` images sets.
         """
+        turns = self.cfg.bish.yaw_turns
+        if len(turns) > 1 and views is not None:
+            raise ValueError("the yaw search cannot take a view mask (a turn moves the masked views)")
         for c in clouds:
             if len(c) < MIN_POINTS:
                 raise ValueError(f"cloud {c.name}: {len(c)} points, at least {MIN_POINTS} needed")
             if not torch.isfinite(c.points).all():
                 raise ValueError(f"cloud {c.name}: non-finite point coordinates")
-        batch = CloudBatch.from_clouds(clouds)
+        batch = CloudBatch.from_clouds([yaw_cloud(c, a) for c in clouds for a in turns])
         index = render_views(batch, self.cfg.views, self.cfg.render).index
         B, V, H, W = index.shape
         h, v = cut_slabs_hv((index >= 0).reshape(B * V, H, W), self.cfg.bish.k_test, self.cfg.bish.mode)
@@ -164,8 +202,25 @@ class BishSegmenter:
         return category_scores(D, self.bank.image_category[protos], len(self.bank.categories),
                                self.cfg.bish.categorize)
 
+    def pick_turn(self, scores: Tensor, category: int | None = None) -> tuple[Tensor, Tensor]:
+        """The yaw search's choice per cloud (identity when it is off).
+
+        Args:
+            scores: ``[B * n, C]`` :meth:`categorize_views` of :meth:`render_test`'s batch (``n`` turns per cloud).
+            category: score only this category (a known category, :meth:`segment`); else the best of all.
+
+        Returns:
+            ``entry [B]`` batch entry of each cloud's kept turn (first on ties) and its ``[B, C]`` scores.
+        """
+        n = len(self.cfg.bish.yaw_turns)
+        s = scores.reshape(-1, n, scores.shape[-1])                      # [B, n, C]
+        best = s.amin(-1) if category is None else s[..., category]      # [B, n]
+        k = best.argmin(1)                                               # first turn on ties
+        entry = torch.arange(s.shape[0], device=s.device) * n + k
+        return entry, scores[entry]
+
     def segment_views(self, cloud: SurfelCloud, test: TestViews, b: int, category: int) -> Prediction:
-        """Segment cloud ``b`` of ``test`` with the bank images of ``category``."""
+        """Segment cloud ``cloud`` (entry ``b`` of ``test``) with the bank images of ``category``."""
         cfg, bank = self.cfg.bish, self.bank
         images = bank.category_images(category)
         D = self._distances(_one(test, b), images, f"category:{category}")[0]   # [V, m]
@@ -177,44 +232,53 @@ class BishSegmenter:
         dist = torch.full((V,), INF_COST, dtype=torch.long, device=D.device)
         if n_valid == 0:
             raise ValueError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
-        local = argmin_first(D)                                         # ties: first in (object, view) order
+        M = D.shape[1]
         vid = torch.nonzero(valid).flatten()
-        matches[vid] = images[local[vid]]
-        dist[vid] = D[vid, local[vid]]
-        T = b * V + vid
+        rank = (D[vid].long() * M + torch.arange(M, device=D.device)).argsort(-1)[:, :cfg.top_k]  # [n, k] ties: first
+        d_sel = D[vid[:, None], rank]                                   # in (object, view) order
+        matches[vid] = images[rank[:, 0]]
+        dist[vid] = d_sel[:, 0]
+        keep = (d_sel < INF_COST) | (torch.arange(rank.shape[1], device=D.device) == 0)   # [n, k]
+        pair_view, pair_rank = torch.nonzero(keep, as_tuple=True)       # (test view, rank) pairs that vote
+        rep, pair_img, pair_d = vid[pair_view], images[rank[pair_view, pair_rank]], d_sel[pair_view, pair_rank]
+        T = b * V + rep
         th = SlabsHV(select_slabs(test.slabs_h.slabs, T), select_slabs(test.slabs_v.slabs, T))
-        mh = SlabsHV(select_slabs(bank.slabs_h, matches[vid]), select_slabs(bank.slabs_v, matches[vid]))
+        mh = SlabsHV(select_slabs(bank.slabs_h, pair_img), select_slabs(bank.slabs_v, pair_img))
         pts = cloud.points.to(D.device)
-        index = test.index[b] if n_valid == V else test.index[b].index_select(0, vid)   # a view, not a copy
-        res = transfer_and_vote(pts, index, th, mh, bank.labels.index_select(0, matches[vid]), L, cfg.mode,
-                                order=vote_order(dist[vid]))
+        index = test.index[b] if len(rep) == V else test.index[b].index_select(0, rep)   # a view, not a copy
+        weight = None if cfg.top_k == 1 else ((1.0 + d_sel[pair_view, 0]) / (1.0 + pair_d)).float()
+        res = transfer_and_vote(pts, index, th, mh, bank.labels.index_select(0, pair_img), L, cfg.mode,
+                                order=vote_order(pair_d), view_weight=weight)
         final = fuse(pts, res, L, cfg.fusion, cfg.mode, cfg.graphcut_k, cfg.graphcut_lambda)
         lab = res.labels_voted
-        return Prediction(bank.categories[category], torch.empty(0), final, lab, matches, dist)
+        turns = self.cfg.bish.yaw_turns
+        return Prediction(bank.categories[category], torch.empty(0), final, lab, matches, dist, turns[b % len(turns)])
 
     # --- public API ------------------------------------------------------------------------------------------
     def categorize(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[str]:
         """Predicted category of each cloud (ties: the first category in sorted order)."""
         clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
-        scores = self.categorize_views(self.render_test(clouds, views))
+        scores = self.pick_turn(self.categorize_views(self.render_test(clouds, views)))[1]
         return [self.bank.categories[int(i)] for i in scores.argmin(1)]
 
     def segment(self, cloud: SurfelCloud, category: str, views: Tensor | None = None) -> Prediction:
         """Part labels of ``cloud`` assuming it belongs to ``category``."""
         if category not in self.bank.categories:
             raise KeyError(f"category {category!r} not in the bank ({', '.join(self.bank.categories)})")
+        c = self.bank.categories.index(category)
         test = self.render_test([cloud], views)
-        return self.segment_views(cloud, test, 0, self.bank.categories.index(category))
+        entry = self.pick_turn(self.categorize_views(test), c)[0] if len(self.cfg.bish.yaw_turns) > 1 else [0]
+        return self.segment_views(cloud, test, int(entry[0]), c)
 
     def predict(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[Prediction]:
         """Categorize, then segment with the predicted category, for one cloud or a batch."""
         clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
         test = self.render_test(clouds, views)
-        scores = self.categorize_views(test)
+        entry, scores = self.pick_turn(self.categorize_views(test))
         out = []
         for b, cloud in enumerate(clouds):
             c = int(scores[b].argmin())
-            p = self.segment_views(cloud, test, b, c)
+            p = self.segment_views(cloud, test, int(entry[b]), c)
             out.append(p._replace(scores=scores[b]))
         return out
 

@@ -40,7 +40,8 @@ class TransferResult(NamedTuple):
 
 
 def transfer_and_vote(points: Tensor, index: Tensor, test: SlabsHV, match: SlabsHV, match_labels: Tensor,
-                      num_labels: int, mode: str = "fidelity", order: Tensor | None = None) -> TransferResult:
+                      num_labels: int, mode: str = "fidelity", order: Tensor | None = None,
+                      view_weight: Tensor | None = None) -> TransferResult:
     """Transfer labels from the matched bank views and vote on the points.
 
     Args:
@@ -53,6 +54,8 @@ def transfer_and_vote(points: Tensor, index: Tensor, test: SlabsHV, match: Slabs
         mode: ``"fidelity"`` or ``"clean"``.
         order: ``[V]`` order in which the views vote (ties in the arg-max go to the first-voted label);
             default: view order.
+        view_weight: optional ``[V]`` factor on every pixel weight of each view (top-k retrieval: a test view
+            enters once per retrieved bank view).
     """
     C = HV(*(slab_cost_matrix(t, m) for t, m in zip(test, match, strict=True)))   # shared by DP and weights
     (ph, ch), (pv, cv) = (matched_pairs(t, m, c) for t, m, c in zip(test, match, C, strict=True))
@@ -60,7 +63,8 @@ def transfer_and_vote(points: Tensor, index: Tensor, test: SlabsHV, match: Slabs
     pm = pixel_map(test, match, HV(ph, pv), H, W)
     transferred = transfer_labels(index >= 0, match_labels, pm, mode)
     conf = confidence_weights(test, match, HV(ph, pv), HV(ch, cv), mode, C=C)
-    lab, votes, voted = vote_labels(points, index, transferred, conf.w, num_labels, order, mode)
+    w = conf.w if view_weight is None else conf.w * view_weight.to(conf.w)[:, None, None]
+    lab, votes, voted = vote_labels(points, index, transferred, w, num_labels, order, mode)
     return TransferResult(lab, votes, voted, transferred, conf.P, conf.w)
 
 

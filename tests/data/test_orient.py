@@ -1,5 +1,6 @@
 """Canonical orientation: invariant to rotations of the input, right-handed, centroid fixed, labels untouched."""
 
+import pytest
 import torch
 
 from bishtorch.data.orient import canonical_frame, canonical_rotation
@@ -34,3 +35,24 @@ def test_rotation_is_proper_and_invariant():
         again = canonical_frame(turned)
         assert torch.allclose(again.points, out.points, atol=1e-8)
         assert torch.allclose(again.normals, out.normals, atol=1e-8)
+
+
+def test_yaw_cloud_turns_about_the_vertical_through_the_box_centre():
+    from bishtorch.data.orient import yaw_cloud
+
+    g = torch.Generator().manual_seed(1)
+    c = _cloud(g)
+    assert yaw_cloud(c, 0.0) is c
+    q = yaw_cloud(c, 90.0)
+    centre = (c.points.amin(0) + c.points.amax(0)) / 2
+    d = c.points - centre
+    want = torch.stack([-d[:, 1], d[:, 0], d[:, 2]], 1) + centre          # (x, y) -> (-y, x), z kept
+    assert torch.allclose(q.points, want, atol=1e-9)
+    assert torch.allclose(q.normals, torch.stack([-c.normals[:, 1], c.normals[:, 0], c.normals[:, 2]], 1), atol=1e-12)
+    assert torch.equal(q.labels, c.labels) and torch.equal(q.radii, c.radii) and q.name == c.name
+    back = c
+    for _ in range(8):                                                      # eight 45-degree turns: a full circle
+        back = yaw_cloud(back, 45.0)
+    assert torch.allclose(back.points, c.points, atol=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        yaw_cloud(c, float("nan"))

@@ -3,6 +3,7 @@ from scratch, folds resume, and a crashing fold is recorded without losing the o
 (test clouds at a scan level, viewpoint filter) on a tiny simulated RD-like dataset gives what BishSegmenter.predict
 gives on the partial cloud with the filter's mask, against the bank of the full clouds."""
 
+import dataclasses
 import json
 import shutil
 
@@ -10,7 +11,9 @@ import numpy as np
 import pytest
 import torch
 
+from bishtorch.config.convert import ConfigError, build
 from bishtorch.data.dataset import DataCfg, ObjectDataset
+from bishtorch.data.orient import yaw_cloud
 from bishtorch.data.rd_sim import RDSimDataset
 from bishtorch.data.surfels import SurfelCfg
 from bishtorch.eval import protocol
@@ -21,11 +24,12 @@ from bishtorch.eval.protocol import (
     fold_bank,
     fold_path,
     run_cross_validation,
+    run_fold,
 )
 from bishtorch.perception.viewpoint_filter import ViewFilterCfg, viewpoint_filter
 from bishtorch.pipeline.bank import BankCfg, ImageBank
 from bishtorch.pipeline.render import RenderCfg
-from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
+from bishtorch.pipeline.segmenter import BishCfg, BishSegmenter, SegmenterCfg
 from bishtorch.pipeline.views import ViewsCfg
 from bishtorch.provenance import read_json, write_json
 from tests.eval import tiny_rd
@@ -80,6 +84,32 @@ def test_evaluate_cloud_equals_predict(dataset, store):
         assert res.record["num_points"] == int((gt >= 0).sum())
         t = res.record["time_s"]
         assert t["total"] == pytest.approx(t["render"] + t["cut"] + t["categorize"] + t["segment"])
+
+
+def test_yaw_protocol_equals_predict_on_the_turned_cloud(dataset, store):
+    """protocol.yaw_deg: the test cloud turned, rendered and cut at test time, the bank unchanged; with the yaw
+    search too. The records say the yaw and the kept turn; a run at yaw 0 without the search records neither."""
+    clouds = dataset.clouds()
+    fold = dataset.folds(4, seed=0)[1]
+    for bish in (BishCfg(), BishCfg(yaw_search_deg=(0.0, -30.0))):
+        cfg = dataclasses.replace(CFG, bish=bish)
+        seg = BishSegmenter(fold_bank(store, fold.train, cfg), cfg)
+        out = run_fold(store, dataset, fold, cfg, torch.device("cpu"), yaw_deg=30.0)
+        for obj, rec in zip(fold.test.tolist(), out["clouds"], strict=True):
+            (want,) = seg.predict(yaw_cloud(clouds[obj], 30.0))
+            assert rec["predicted"] == want.category and rec["yaw_deg"] == 30.0 and rec["turn_deg"] == want.turn_deg
+            res = evaluate_cloud(seg, store, clouds[obj], obj, yaw_deg=30.0)
+            assert torch.equal(res.labels, want.labels)
+    plain = run_fold(store, dataset, fold, CFG, torch.device("cpu"))
+    assert all("yaw_deg" not in r and "turn_deg" not in r for r in plain["clouds"])
+
+
+def test_protocol_yaw_is_checked():
+    assert build(ProtocolCfg, {"yaw_deg": 22.5}).yaw_deg == 22.5
+    with pytest.raises(ConfigError, match="yaw_deg"):
+        build(ProtocolCfg, {"yaw_deg": 400})
+    with pytest.raises(ConfigError, match="view_filter"):
+        build(ProtocolCfg, {"yaw_deg": 10, "view_filter": True})
 
 
 def test_resume_skips_finished_folds_and_records_a_crash(dataset, tmp_path, monkeypatch):

@@ -118,3 +118,52 @@ def test_bank_save_load(segmenter, clouds, tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a bank")
     with pytest.raises(BankMismatchError, match="not a readable image bank"):
         ImageBank.load(tmp_path / "junk.pt")
+
+
+def test_yaw_search_settings_are_checked():
+    assert BishCfg(yaw_search_deg=[0, 15]).yaw_search_deg == (0.0, 15.0)
+    assert BishCfg().yaw_turns == (0.0,)
+    for bad in ((0.0, 0.0), (float("inf"),)):
+        with pytest.raises(ValueError, match="distinct finite"):
+            BishCfg(yaw_search_deg=bad)
+
+
+def test_yaw_search_keeps_the_turn_that_undoes_a_yaw(segmenter, clouds):
+    """A bank object turned by 20 degrees: its views fall between the bank's; of the turns (0, 10, -20) the search
+    keeps -20, which renders the bank object again (views closer to the bank's than without the search), and
+    predicts what the plain segmenter predicts for that turned cloud."""
+    from bishtorch.data.orient import yaw_cloud
+
+    cfg = dataclasses.replace(segmenter.cfg, bish=BishCfg(yaw_search_deg=(0.0, 10.0, -20.0)))
+    search = BishSegmenter(segmenter.bank, cfg)
+    cloud = next(c for c in clouds if c.name == "hammer_1")                 # in the bank
+    turned = yaw_cloud(cloud, 20.0)
+    (p,) = search.predict(turned)
+    assert p.turn_deg == -20.0 and p.category == "hammer"
+    (q,) = segmenter.predict(yaw_cloud(turned, -20.0))
+    assert torch.equal(p.labels, q.labels) and torch.equal(p.matches, q.matches)
+    torch.testing.assert_close(p.scores, q.scores)
+    (r,) = segmenter.predict(turned)                                        # without the search: the views miss
+    assert int(r.match_dist.sum()) > 2 * int(p.match_dist.sum()) and r.turn_deg == 0.0
+    assert search.segment(turned, "hammer").turn_deg == -20.0
+    with pytest.raises(ValueError, match="view mask"):
+        search.predict(turned, views=torch.ones(40, dtype=torch.bool))
+
+
+def test_top_k_on_a_doubled_bank_doubles_the_votes(clouds):
+    """Top-k retrieval: with every bank object present twice (same shape, same labels), all 80 images voting,
+    each weighted by its distance against the best, give every vote twice, so the labels are those of all 40
+    images of the single bank voting (clean mode: unit pixel weights, so the doubled sums are exact)."""
+    a, b = clouds[1], clouds[2]                                             # cups
+    copy = dataclasses.replace(a, name=a.name + "_copy")
+    clean = lambda **k: dataclasses.replace(tiny_cfg(mode="clean", **k), bank=BankCfg(mode="clean"))  # noqa: E731
+    one = BishSegmenter.build([a], clean(top_k=40))
+    two = BishSegmenter.build([a, copy], clean(top_k=80))
+    p, q = one.segment(b, "cup"), two.segment(b, "cup")
+    assert torch.equal(p.labels, q.labels) and torch.equal(p.labels_voted, q.labels_voted)
+    assert torch.equal(p.match_dist, q.match_dist)
+    top1 = BishSegmenter(one.bank, clean()).segment(b, "cup")
+    assert torch.equal(top1.matches, p.matches) and not torch.equal(top1.labels_voted, p.labels_voted)
+    assert BishSegmenter(two.bank, clean(top_k=200)).segment(b, "cup").labels.shape == p.labels.shape
+    with pytest.raises(ValueError, match="top_k"):
+        BishCfg(top_k=0)

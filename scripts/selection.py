@@ -1,0 +1,317 @@
+"""Issue 17's selection protocol: measurements on fold seeds disjoint from the reported ones (0-9), cheap and resumable.
+
+``yaw``: accuracy against the test clouds' yaw (pose robustness). One view store (every object rendered and cut
+once, :func:`~bishtorch.eval.protocol.build_view_store`) serves every variant and angle; each test cloud of the
+chosen folds is turned by each angle (``protocol.yaw_deg``'s path, :func:`~bishtorch.eval.protocol.evaluate_cloud`)
+and run through each segmenter variant (:data:`VARIANTS`), the bank unchanged. Clouds are visited one at a time,
+all angles and variants of a cloud together, so a partial run is still a paired comparison on fewer clouds. One
+JSON line per (variant, angle, cloud) in ``<out>/records.jsonl``; a rerun skips the lines already there.
+
+``summary``: the per-variant, per-angle accuracies (the paper's definitions, :mod:`bishtorch.eval.summary`) over
+the clouds every variant and angle has, written as JSON (and a figure with ``--png``)::
+
+    python scripts/selection.py yaw data=procedural data.per_category=10 protocol.seed=100 \\
+        --variants paper search3 --out outputs/selection/yaw-procedural
+    python scripts/selection.py summary outputs/selection/yaw-procedural \\
+        --json experiments/selection/yaw_procedural.json --png experiments/selection/yaw_procedural.png
+
+Overrides (``key=value``) are those of ``bishtorch evaluate`` (``configs/evaluate.yaml``); ``protocol.seed`` is the
+fold seed (keep it outside 0-9, the reported folds).
+"""
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from bishtorch.cli.hydra_compose import compose
+from bishtorch.cli.settings import EvalCfg
+from bishtorch.config.convert import build
+from bishtorch.data.dataset import ObjectDataset, stratified_folds
+from bishtorch.eval.protocol import build_view_store, evaluate_cloud, fold_bank
+from bishtorch.ops.slab_dp import INF_COST
+from bishtorch.paths import cache_dir
+from bishtorch.pipeline.match import category_scores
+from bishtorch.pipeline.render import render_views
+from bishtorch.pipeline.segmenter import BishSegmenter
+from bishtorch.provenance import metadata, write_bytes, write_json
+from bishtorch.structures import CloudBatch
+
+YAWS = tuple(float(a) for a in range(0, 50, 5))
+
+# yaw variants: name -> (bish overrides, bank overrides) applied to the run's settings
+VARIANTS = {
+    "paper": ({}, {}),
+    "search3": ({"yaw_search_deg": (0.0, 15.0, 30.0)}, {}),
+    "search5": ({"yaw_search_deg": (0.0, 9.0, 18.0, 27.0, 36.0)}, {}),
+    "eq4": ({}, {"k_proto": 10**6}),
+    "eq4-search3": ({"yaw_search_deg": (0.0, 15.0, 30.0)}, {"k_proto": 10**6}),
+}
+K_PROTOS = (2, 3, 5, 8)                                        # ablation: prototypes per category
+SEG_VARIANTS = {"top1-knn": {}, "top3-knn": {"top_k": 3}, "top1-graphcut": {"fusion": "graphcut"}}
+
+
+def variant_cfg(seg_cfg, name: str):
+    bish, bank = VARIANTS[name]
+    return dataclasses.replace(seg_cfg, bish=dataclasses.replace(seg_cfg.bish, **bish),
+                               bank=dataclasses.replace(seg_cfg.bank, **bank))
+
+
+def cached_store(cfg, clouds, seg_cfg):
+    """The view store of ``clouds`` under ``seg_cfg``, cached in ``$BISHTORCH_CACHE/stores`` (keyed by the data,
+    views, render, bank and slab settings), so that a resumed run does not render and cut everything again."""
+    d = dataclasses.asdict(cfg.data)
+    d.pop("cache_dir", None)
+    key = {"data": d, "views": dataclasses.asdict(seg_cfg.views), "render": dataclasses.asdict(seg_cfg.render),
+           "bank": dataclasses.asdict(seg_cfg.bank), "k_test": seg_cfg.bish.k_test, "mode": seg_cfg.bish.mode,
+           "names": [c.name for c in clouds]}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    path = Path(cfg.data.cache_dir or cache_dir()) / "stores" / f"store-{cfg.data.name}-{digest}.pt"
+    if path.is_file():
+        return torch.load(path, weights_only=False)
+    t0 = time.perf_counter()
+    store = build_view_store(clouds, seg_cfg, cfg.protocol.batch_clouds, progress=True)
+    print(f"view store: {time.perf_counter() - t0:.0f} s", flush=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(store, tmp)
+    tmp.replace(path)
+    return store
+
+
+class Setup(NamedTuple):
+    cfg: EvalCfg
+    out: Path
+    dataset: ObjectDataset
+    clouds: list
+    seg_cfg: object
+    store: object
+    folds: list
+
+
+def setup(args, **extra) -> Setup:
+    """Settings (refusing the reported fold seeds 0-9), the output folder with ``setup.json``, the data, the cached
+    view store and the folds."""
+    cfg = build(EvalCfg, compose("evaluate", args.overrides))
+    if cfg.protocol.seed < 10:
+        raise SystemExit(f"protocol.seed={cfg.protocol.seed}: fold seeds 0-9 are the reported folds, select on others")
+    torch.set_num_threads(cfg.threads or 1)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "setup.json", {"overrides": args.overrides, "folds": args.folds, "fold_seed": cfg.protocol.seed,
+                                    **extra, "meta": metadata("cpu")})
+    dataset = ObjectDataset.from_cfg(cfg.data, progress=True)
+    clouds = dataset.clouds(progress=True)
+    seg_cfg = cfg.segmenter_cfg()
+    folds = stratified_folds(dataset.object_categories, cfg.protocol.folds, cfg.protocol.seed)
+    return Setup(cfg, out, dataset, clouds, seg_cfg, cached_store(cfg, clouds, seg_cfg), folds)
+
+
+def _records(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line] if path.is_file() else []
+
+
+def _test_objects(fold, categories: list[str], per_category: int | None) -> list[int]:
+    """The fold's test objects, only the first ``per_category`` of each category when given."""
+    seen: dict[str, int] = {}
+    out = []
+    for o in fold.test.tolist():
+        seen[categories[o]] = seen.get(categories[o], 0) + 1
+        if per_category is None or seen[categories[o]] <= per_category:
+            out.append(o)
+    return out
+
+
+def run_yaw(args) -> None:
+    st = setup(args, variants={v: VARIANTS[v] for v in args.variants}, yaws=args.yaws, per_category=args.per_category)
+    rec_path = st.out / "records.jsonl"
+    done = {(r["variant"], r["yaw_deg"], r["name"]) for r in _records(rec_path)}
+    with rec_path.open("a") as f:
+        for k in args.folds:
+            fold = st.folds[k]
+            segs = {v: BishSegmenter(fold_bank(st.store, fold.train, variant_cfg(st.seg_cfg, v)),
+                                     variant_cfg(st.seg_cfg, v)) for v in args.variants}
+            for obj in tqdm(_test_objects(fold, st.dataset.object_categories, args.per_category), desc=f"fold {k}"):
+                for yaw in args.yaws:
+                    for v, seg in segs.items():
+                        if (v, yaw, st.dataset.names[obj]) in done:
+                            continue
+                        rec = evaluate_cloud(seg, st.store, st.clouds[obj], obj, yaw_deg=yaw).record
+                        rec = {"variant": v, "fold": k, "yaw_deg": yaw, "turn_deg": rec.get("turn_deg", 0.0), **rec}
+                        f.write(json.dumps(rec) + "\n")
+                        f.flush()
+
+
+def categorize_all(D, valid, bank, protos: dict[int, list[list[int]]]) -> dict[str, int]:
+    """Predicted category index of one cloud under each scoring variant, from its distances to every image.
+
+    Args:
+        D: ``[V, M]`` distances of the cloud's views to every image of the fold's bank (``INF_COST`` = no match).
+        valid: ``[V]`` views that show the cloud.
+        bank: the fold's bank (``image_object [M]``, ``object_category [O]``).
+        protos: per K, the prototype objects of each category (k-medoids, as the runs).
+    """
+    C = len(bank.categories)
+    d = D.double().masked_fill(D >= INF_COST, float("inf"))
+    rel = d.masked_fill(~valid[:, None], 0.0)                   # unused views add nothing (released score)
+    obj, ocat = bank.image_object, bank.object_category
+    icat = ocat[obj]
+    out = {}
+    for k, ps in protos.items():
+        idx = torch.nonzero(torch.isin(obj, torch.tensor([o for p in ps for o in p]))).flatten()
+        out[f"K={k}"] = int(category_scores(rel[None][:, :, idx], icat[idx], C)[0].argmin())
+    eq4 = category_scores(rel[None], icat, C)[0]
+    out["eq4"] = int(eq4.argmin())
+    per_obj = torch.full((len(valid), len(ocat)), float("inf"), dtype=torch.float64)
+    per_obj = per_obj.scatter_reduce(1, obj[None].expand(len(valid), -1), rel, "amin")   # [V, O] per-object minima
+    obj_sum = per_obj.sum(0)                                                            # [O] released sum per object
+    out["nearest-object"] = int(ocat[int(obj_sum.argmin())])
+    out["best3-objects"] = int(torch.stack([obj_sum[ocat == c].sort().values[:3].mean() for c in range(C)]).argmin())
+    dv = d[valid]                                                                       # [n, M]
+    top = dv.sort(dim=1, stable=True).indices[:, :5]                                    # [n, 5]
+    votes = torch.zeros(C, dtype=torch.float64)
+    votes.index_add_(0, icat[top].flatten(), ((1 + dv.gather(1, top[:, :1])) / (1 + dv.gather(1, top))).flatten())
+    order = eq4.sort(stable=True).indices                                               # ties: the better eq4 score
+    out["view-votes-top5"] = int(order[int(votes[order].argmax())])
+    return out
+
+
+def run_ablation(args) -> None:
+    """Per test cloud of the chosen folds: its distances to every training image once (categorization variants,
+    :func:`categorize_all`), and its segmentation with the true category under each :data:`SEG_VARIANTS` (the
+    segmentation of a correctly categorized cloud does not depend on how it was categorized)."""
+    st = setup(args, k_protos=K_PROTOS, seg_variants=SEG_VARIANTS)
+    rec_path = st.out / "records.jsonl"
+    done = {r["name"] for r in _records(rec_path)}
+    with rec_path.open("a") as f:
+        for k in args.folds:
+            fold = st.folds[k]
+            banks = {kp: fold_bank(st.store, fold.train, dataclasses.replace(
+                st.seg_cfg, bank=dataclasses.replace(st.seg_cfg.bank, k_proto=kp))) for kp in K_PROTOS}
+            seg = BishSegmenter(banks[2], st.seg_cfg)
+            segs = {v: BishSegmenter(banks[2], dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(
+                st.seg_cfg.bish, **o))) for v, o in SEG_VARIANTS.items()}
+            protos = {kp: b.prototypes for kp, b in banks.items()}
+            every = torch.arange(len(seg.bank.image_object))
+            for obj in tqdm(fold.test.tolist(), desc=f"fold {k}", unit="cloud"):
+                name, cloud = st.dataset.names[obj], st.clouds[obj]
+                if name in done:
+                    continue
+                t = {"cut": st.store.cut_s[obj]}
+                t0 = time.perf_counter()
+                index = render_views(CloudBatch.from_clouds([cloud]), st.seg_cfg.views, st.seg_cfg.render).index
+                t1 = time.perf_counter()
+                test = seg.test_views(index, st.store.test_h[obj], st.store.test_v[obj])
+                c_paper = int(seg.categorize_views(test)[0].argmin())
+                t2 = time.perf_counter()
+                D = seg._distances(test, every, "all")[0]                               # [V, M]
+                t3 = time.perf_counter()
+                t.update({"render": t1 - t0, "categorize_K=2": t2 - t1, "categorize_eq4": t3 - t2})
+                pred = categorize_all(D, test.valid[0], seg.bank, protos)
+                if pred["K=2"] != c_paper:
+                    raise RuntimeError(f"{name}: K=2 from the full matrix ({pred['K=2']}) differs from the "
+                                       f"segmenter's ({c_paper})")
+                c_true = seg.bank.categories.index(cloud.category)
+                known = cloud.labels >= 0
+                correct = {}
+                for v, sv in segs.items():
+                    t4 = time.perf_counter()
+                    lab = sv.segment_views(cloud, test, 0, c_true).labels.cpu()
+                    t[f"segment_{v}"] = time.perf_counter() - t4
+                    correct[v] = int((lab[known] == cloud.labels[known]).sum())
+                rec = {"name": name, "category": cloud.category, "fold": k, "num_points": int(known.sum()),
+                       "images": {"K=2": int(len(seg.bank.prototype_images())), "eq4": len(every)},
+                       "predicted": {v: seg.bank.categories[c] for v, c in pred.items()},
+                       "num_correct_true_category": correct, "time_s": t}
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
+
+def summarize(records: list[dict]) -> dict:
+    """Per variant and angle: cat %, segm % (points of the correctly categorized clouds, pooled), median s per
+    cloud, over the clouds that every (variant, angle) has."""
+    keys = {(r["variant"], r["yaw_deg"]) for r in records}
+    names = set.intersection(*({r["name"] for r in records if (r["variant"], r["yaw_deg"]) == k} for k in keys))
+    out: dict = {}
+    for v in sorted({k[0] for k in keys}):
+        rows = []
+        for yaw in sorted({k[1] for k in keys if k[0] == v}):
+            rs = [r for r in records if r["variant"] == v and r["yaw_deg"] == yaw and r["name"] in names]
+            right = [r for r in rs if r["predicted"] == r["category"]]
+            pts = sum(r["num_points"] for r in right)
+            rows.append({"yaw_deg": yaw, "cat_acc": 100.0 * len(right) / len(rs),
+                         "seg_acc": 100.0 * sum(r["num_correct"] for r in right) / pts if pts else None,
+                         "time_s_median": float(np.median([r["time_s"]["total"] for r in rs])),
+                         "turns_kept": {str(t): sum(r["turn_deg"] == t for r in rs) for t in
+                                        sorted({r["turn_deg"] for r in rs})}})
+        cat = [r["cat_acc"] for r in rows]
+        seg = [r["seg_acc"] for r in rows if r["seg_acc"] is not None]
+        out[v] = {"by_yaw": rows, "cat_mean": float(np.mean(cat)), "cat_min": min(cat), "cat_max": max(cat),
+                  "seg_mean": float(np.mean(seg)), "seg_min": min(seg), "seg_max": max(seg)}
+    return {"clouds": len(names), "variants": out}
+
+
+def plot(summary: dict, title: str) -> bytes:
+    from bishtorch.viz import figure_png, pyplot
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharex=True)
+    for v, s in summary["variants"].items():
+        yaw = [r["yaw_deg"] for r in s["by_yaw"]]
+        axes[0].plot(yaw, [r["cat_acc"] for r in s["by_yaw"]], "o-", label=v)
+        axes[1].plot(yaw, [r["seg_acc"] for r in s["by_yaw"]], "o-", label=v)
+    for ax, what in zip(axes, ("categorization", "segmentation"), strict=True):
+        ax.set_xlabel("test cloud yaw (degrees; bank views every 45)")
+        ax.set_ylabel(f"{what} (%)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{title} ({summary['clouds']} test clouds)", fontsize=10)
+    fig.tight_layout()
+    return figure_png(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    y = sub.add_parser("yaw", help="accuracy against yaw")
+    y.add_argument("overrides", nargs="*")
+    y.add_argument("--variants", nargs="+", default=["paper", "search3"], choices=sorted(VARIANTS))
+    y.add_argument("--yaws", nargs="+", type=float, default=list(YAWS))
+    y.add_argument("--folds", nargs="+", type=int, default=[0, 1, 2, 3])
+    y.add_argument("--per-category", type=int, help="only the first N test clouds of each category per fold")
+    y.add_argument("--out", required=True)
+    a = sub.add_parser("ablation", help="categorization and segmentation variants on the same clouds")
+    a.add_argument("overrides", nargs="*")
+    a.add_argument("--folds", nargs="+", type=int, default=[0, 1, 2, 3])
+    a.add_argument("--out", required=True)
+    s = sub.add_parser("summary", help="summarize a yaw run folder")
+    s.add_argument("run")
+    s.add_argument("--json", required=True)
+    s.add_argument("--png")
+    s.add_argument("--title", default="accuracy against yaw")
+    args = ap.parse_args()
+    if args.cmd == "yaw":
+        run_yaw(args)
+        return
+    if args.cmd == "ablation":
+        run_ablation(args)
+        return
+    run = Path(args.run)
+    records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines() if line]
+    summary = {"run": str(run), "setup": json.loads((run / "setup.json").read_text()), **summarize(records)}
+    write_json(args.json, summary)
+    if args.png:
+        write_bytes(args.png, plot(summary, args.title))
+    for v, s in summary["variants"].items():
+        print(f"{v:14s} cat {s['cat_mean']:.2f} [{s['cat_min']:.2f}, {s['cat_max']:.2f}]  "
+              f"segm {s['seg_mean']:.2f} [{s['seg_min']:.2f}, {s['seg_max']:.2f}]")
+
+
+if __name__ == "__main__":
+    main()
