@@ -55,7 +55,7 @@ VARIANTS = {
     "eq4-search3": ({"yaw_search_deg": (0.0, 15.0, 30.0)}, {"k_proto": 10**6}),
 }
 K_PROTOS = (2, 3, 5, 8)                                        # ablation: prototypes per category
-SEG_VARIANTS = {"top1-knn": {}, "top3-knn": {"top_k": 3}, "top1-graphcut": {"fusion": "graphcut"}}
+SEG_VARIANTS = {"top1-knn": {}, "top3-knn": {"top_k": 3}}     # the graph cut: 30-50 s on a 25k-point cloud
 
 
 def variant_cfg(seg_cfg, name: str):
@@ -118,35 +118,32 @@ def _records(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line] if path.is_file() else []
 
 
-def _test_objects(fold, categories: list[str], per_category: int | None) -> list[int]:
-    """The fold's test objects, only the first ``per_category`` of each category when given."""
-    seen: dict[str, int] = {}
-    out = []
-    for o in fold.test.tolist():
-        seen[categories[o]] = seen.get(categories[o], 0) + 1
-        if per_category is None or seen[categories[o]] <= per_category:
-            out.append(o)
-    return out
+def round_robin(folds: list, fold_ids: list[int], categories: list[str], per_category: int | None = None
+                ) -> list[tuple[int, int]]:
+    """``(fold, object)`` test pairs in rounds: round ``r`` holds the ``r``-th test object of every category in every
+    fold, so that a run stopped early has measured every category alike; ``per_category`` rounds at most."""
+    lists = {(k, c): [o for o in folds[k].test.tolist() if categories[o] == c] for k in fold_ids
+             for c in dict.fromkeys(categories)}
+    rounds = max(map(len, lists.values())) if per_category is None else per_category
+    return [(k, objs[r]) for r in range(rounds) for (k, _), objs in lists.items() if r < len(objs)]
 
 
 def run_yaw(args) -> None:
     st = setup(args, variants={v: VARIANTS[v] for v in args.variants}, yaws=args.yaws, per_category=args.per_category)
     rec_path = st.out / "records.jsonl"
     done = {(r["variant"], r["yaw_deg"], r["name"]) for r in _records(rec_path)}
+    segs = {k: {v: BishSegmenter(fold_bank(st.store, st.folds[k].train, variant_cfg(st.seg_cfg, v)),
+                                 variant_cfg(st.seg_cfg, v)) for v in args.variants} for k in args.folds}
     with rec_path.open("a") as f:
-        for k in args.folds:
-            fold = st.folds[k]
-            segs = {v: BishSegmenter(fold_bank(st.store, fold.train, variant_cfg(st.seg_cfg, v)),
-                                     variant_cfg(st.seg_cfg, v)) for v in args.variants}
-            for obj in tqdm(_test_objects(fold, st.dataset.object_categories, args.per_category), desc=f"fold {k}"):
-                for yaw in args.yaws:
-                    for v, seg in segs.items():
-                        if (v, yaw, st.dataset.names[obj]) in done:
-                            continue
-                        rec = evaluate_cloud(seg, st.store, st.clouds[obj], obj, yaw_deg=yaw).record
-                        rec = {"variant": v, "fold": k, "yaw_deg": yaw, "turn_deg": rec.get("turn_deg", 0.0), **rec}
-                        f.write(json.dumps(rec) + "\n")
-                        f.flush()
+        for k, obj in tqdm(round_robin(st.folds, args.folds, st.dataset.object_categories, args.per_category)):
+            for yaw in args.yaws:
+                for v, seg in segs[k].items():
+                    if (v, yaw, st.dataset.names[obj]) in done:
+                        continue
+                    rec = evaluate_cloud(seg, st.store, st.clouds[obj], obj, yaw_deg=yaw).record
+                    rec = {"variant": v, "fold": k, "yaw_deg": yaw, "turn_deg": rec.get("turn_deg", 0.0), **rec}
+                    f.write(json.dumps(rec) + "\n")
+                    f.flush()
 
 
 def categorize_all(D, valid, bank, protos: dict[int, list[list[int]]]) -> dict[str, int]:
@@ -190,48 +187,50 @@ def run_ablation(args) -> None:
     st = setup(args, k_protos=K_PROTOS, seg_variants=SEG_VARIANTS)
     rec_path = st.out / "records.jsonl"
     done = {r["name"] for r in _records(rec_path)}
+    fold_state = {}
+    for k in args.folds:
+        banks = {kp: fold_bank(st.store, st.folds[k].train, dataclasses.replace(
+            st.seg_cfg, bank=dataclasses.replace(st.seg_cfg.bank, k_proto=kp))) for kp in K_PROTOS}
+        segs = {v: BishSegmenter(banks[2], dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(
+            st.seg_cfg.bish, **o))) for v, o in SEG_VARIANTS.items()}
+        fold_state[k] = (BishSegmenter(banks[2], st.seg_cfg), segs, {kp: b.prototypes for kp, b in banks.items()})
+    clock = time.process_time                                  # CPU seconds of this process (one thread)
     with rec_path.open("a") as f:
-        for k in args.folds:
-            fold = st.folds[k]
-            banks = {kp: fold_bank(st.store, fold.train, dataclasses.replace(
-                st.seg_cfg, bank=dataclasses.replace(st.seg_cfg.bank, k_proto=kp))) for kp in K_PROTOS}
-            seg = BishSegmenter(banks[2], st.seg_cfg)
-            segs = {v: BishSegmenter(banks[2], dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(
-                st.seg_cfg.bish, **o))) for v, o in SEG_VARIANTS.items()}
-            protos = {kp: b.prototypes for kp, b in banks.items()}
+        for k, obj in tqdm(round_robin(st.folds, args.folds, st.dataset.object_categories)):
+            seg, segs, protos = fold_state[k]
             every = torch.arange(len(seg.bank.image_object))
-            for obj in tqdm(fold.test.tolist(), desc=f"fold {k}", unit="cloud"):
-                name, cloud = st.dataset.names[obj], st.clouds[obj]
-                if name in done:
-                    continue
-                t = {"cut": st.store.cut_s[obj]}
-                t0 = time.perf_counter()
-                index = render_views(CloudBatch.from_clouds([cloud]), st.seg_cfg.views, st.seg_cfg.render).index
-                t1 = time.perf_counter()
-                test = seg.test_views(index, st.store.test_h[obj], st.store.test_v[obj])
-                c_paper = int(seg.categorize_views(test)[0].argmin())
-                t2 = time.perf_counter()
-                D = seg._distances(test, every, "all")[0]                               # [V, M]
-                t3 = time.perf_counter()
-                t.update({"render": t1 - t0, "categorize_K=2": t2 - t1, "categorize_eq4": t3 - t2})
-                pred = categorize_all(D, test.valid[0], seg.bank, protos)
-                if pred["K=2"] != c_paper:
-                    raise RuntimeError(f"{name}: K=2 from the full matrix ({pred['K=2']}) differs from the "
-                                       f"segmenter's ({c_paper})")
-                c_true = seg.bank.categories.index(cloud.category)
-                known = cloud.labels >= 0
-                correct = {}
-                for v, sv in segs.items():
-                    t4 = time.perf_counter()
-                    lab = sv.segment_views(cloud, test, 0, c_true).labels.cpu()
-                    t[f"segment_{v}"] = time.perf_counter() - t4
-                    correct[v] = int((lab[known] == cloud.labels[known]).sum())
-                rec = {"name": name, "category": cloud.category, "fold": k, "num_points": int(known.sum()),
-                       "images": {"K=2": int(len(seg.bank.prototype_images())), "eq4": len(every)},
-                       "predicted": {v: seg.bank.categories[c] for v, c in pred.items()},
-                       "num_correct_true_category": correct, "time_s": t}
-                f.write(json.dumps(rec) + "\n")
-                f.flush()
+            name, cloud = st.dataset.names[obj], st.clouds[obj]
+            if name in done:
+                continue
+            t = {"cut": st.store.cut_s[obj]}
+            t0 = clock()
+            index = render_views(CloudBatch.from_clouds([cloud]), st.seg_cfg.views, st.seg_cfg.render).index
+            t1 = clock()
+            test = seg.test_views(index, st.store.test_h[obj], st.store.test_v[obj])
+            c_paper = int(seg.categorize_views(test)[0].argmin())
+            t2 = clock()
+            D = seg._distances(test, every, "all")[0]                               # [V, M]
+            t3 = clock()
+            t.update({"render": t1 - t0, "categorize_K=2": t2 - t1, "categorize_eq4": t3 - t2})
+            pred = categorize_all(D, test.valid[0], seg.bank, protos)
+            if pred["K=2"] != c_paper:
+                raise RuntimeError(f"{name}: K=2 from the full matrix ({pred['K=2']}) differs from the "
+                                   f"segmenter's ({c_paper})")
+            c_true = seg.bank.categories.index(cloud.category)
+            known = cloud.labels >= 0
+            correct = {}
+            for v, sv in segs.items():
+                t4 = clock()
+                lab = sv.segment_views(cloud, test, 0, c_true).labels.cpu()
+                t[f"segment_{v}"] = clock() - t4
+                correct[v] = int((lab[known] == cloud.labels[known]).sum())
+            rec = {"name": name, "category": cloud.category, "fold": k, "num_points": int(known.sum()),
+                   "images": {"K=2": int(len(seg.bank.prototype_images())), "eq4": len(every)},
+                   "predicted": {v: seg.bank.categories[c] for v, c in pred.items()},
+                   "num_correct_true_category": correct, "time_s": t}
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+
 
 def summarize(records: list[dict]) -> dict:
     """Per variant and angle: cat %, segm % (points of the correctly categorized clouds, pooled), median s per

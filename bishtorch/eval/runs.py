@@ -17,6 +17,8 @@ from bishtorch.task.bank import segmenter_cfg
 
 __all__ = ["describe", "run_evaluation"]
 
+_PAPER_SETTINGS = {"top_k": 1, "yaw_search_deg": [], "k_proto": 2}     # recorded in run.json where a run differs
+
 
 def describe(cfg, dataset) -> dict:
     """The run's identity as stored in ``run.json`` (besides config, meta and status)."""
@@ -27,7 +29,10 @@ def describe(cfg, dataset) -> dict:
                      "bank_fraction": getattr(dataset, "fraction", None)}
     if cfg.protocol.yaw_deg:                   # likewise: only runs with turned test clouds record it
         protocol["yaw_deg"] = cfg.protocol.yaw_deg
+    got = {"top_k": cfg.bish.top_k, "yaw_search_deg": list(cfg.bish.yaw_search_deg), "k_proto": cfg.bank.k_proto}
+    extras = {k: v for k, v in got.items() if v != _PAPER_SETTINGS[k]}
     return {
+        **({"beyond_paper": extras} if extras else {}),      # only then: other runs keep their run.json as before
         "experiment": cfg.experiment_name, "table": cfg.table, "name": cfg.name,
         "dataset": {"name": cfg.data.name, "source": cfg.data.source, "categories": dataset.categories,
                     "num_objects": len(dataset), "clouds": _cloud_description(cfg)},

@@ -40,7 +40,8 @@ class BishCfg:
         mode: ``"fidelity"`` (the released code, quirks included) or ``"clean"`` (spec's fixes: exact nearest
             foreground fill, uniform weights, no "white" votes, +inf for degenerate DPs, smoothing to
             convergence).
-        categorize: ``"released"`` (test-to-prototype sum) or ``"symmetric"`` (paper eq. 3).
+        categorize: ``"released"`` (test-to-prototype sum), ``"symmetric"`` (paper eq. 3) or ``"eq4"`` (paper eq. 4:
+            the released sum against every bank image of each category, not only the prototypes').
         fusion: ``"knn"`` (the released code's smoothing) or ``"graphcut"`` (alpha-expansion, Potts).
         graphcut_k, graphcut_lambda: kNN graph size and Potts weight of the graph cut.
         max_bytes: memory bound of the distance computation (chunked over bank images).
@@ -61,6 +62,8 @@ class BishCfg:
     yaw_search_deg: tuple[float, ...] = ()
 
     def __post_init__(self):
+        if self.categorize not in ("released", "symmetric", "eq4"):
+            raise ValueError(f"categorize must be 'released', 'symmetric' or 'eq4', got {self.categorize!r}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         self.yaw_search_deg = tuple(float(a) for a in self.yaw_search_deg)
@@ -193,14 +196,18 @@ class BishSegmenter:
         return D.reshape(B, V, -1).masked_fill(~test.valid[..., None], INF_COST)
 
     def categorize_views(self, test: TestViews) -> Tensor:
-        """``[B, C]`` scores against the prototypes (unused views count 0 in the released sum)."""
-        protos = self.bank.prototype_images()
-        D = self._distances(test, protos, "prototypes").to(torch.float64)
+        """``[B, C]`` scores against the prototypes, or every bank image with ``categorize="eq4"`` (unused views
+        count 0 in the released sum)."""
+        variant = self.cfg.bish.categorize
+        if variant == "eq4":
+            images, key, variant = torch.arange(len(self.bank.image_object)), "all", "released"
+        else:
+            images, key = self.bank.prototype_images(), "prototypes"
+        D = self._distances(test, images, key).to(torch.float64)
         D = D.masked_fill(D >= INF_COST, float("inf"))
-        if self.cfg.bish.categorize == "released":
+        if variant == "released":
             D = D.masked_fill(~test.valid[..., None], 0.0)               # unused views add nothing
-        return category_scores(D, self.bank.image_category[protos], len(self.bank.categories),
-                               self.cfg.bish.categorize)
+        return category_scores(D, self.bank.image_category[images], len(self.bank.categories), variant)
 
     def pick_turn(self, scores: Tensor, category: int | None = None) -> tuple[Tensor, Tensor]:
         """The yaw search's choice per cloud (identity when it is off).

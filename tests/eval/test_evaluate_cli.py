@@ -81,3 +81,20 @@ def test_evaluate_on_rd_sim_with_the_completeness_options(tmp_path, capsys):
     capsys.readouterr()
     assert evaluate.main([*small, "name=bad", "+protocol.test_fraction=1.5"]) == 2
     assert "test_fraction" in capsys.readouterr().err
+
+
+def test_evaluate_with_turned_test_clouds_and_the_yaw_search(tmp_path, capsys):
+    """``+protocol.yaw_deg`` turns the test clouds, ``+bish.yaw_search_deg`` / ``+bish.top_k`` are the segmenter's
+    options beyond the paper; run.json records them (``beyond_paper``), the fold records the yaw and kept turn."""
+    out = tmp_path / "runs"
+    args = [*TINY, f"out_root={out}", "name=yaw", "+protocol.yaw_deg=20", "+bish.yaw_search_deg=[0,-20]",
+            "+bish.top_k=2", "bish.categorize=eq4"]
+    assert evaluate.main(args) == 0
+    run_dir = out / "evaluate" / "yaw"
+    run = json.loads((run_dir / "run.json").read_text())
+    assert run["protocol"]["yaw_deg"] == 20.0 and run["categorize"] == "eq4"
+    assert run["beyond_paper"] == {"top_k": 2, "yaw_search_deg": [0.0, -20.0]}
+    clouds = [c for k in range(2) for c in json.loads((run_dir / "folds" / f"r00_f{k}.json").read_text())["clouds"]]
+    assert len(clouds) == 8 and all(c["yaw_deg"] == 20.0 and c["turn_deg"] in (0.0, -20.0) for c in clouds)
+    assert evaluate.main([*TINY, f"out_root={out}", "name=bad", "+protocol.yaw_deg=400"]) == 2
+    assert "yaw_deg" in capsys.readouterr().err

@@ -167,3 +167,16 @@ def test_top_k_on_a_doubled_bank_doubles_the_votes(clouds):
     assert BishSegmenter(two.bank, clean(top_k=200)).segment(b, "cup").labels.shape == p.labels.shape
     with pytest.raises(ValueError, match="top_k"):
         BishCfg(top_k=0)
+
+
+def test_eq4_scores_against_every_bank_image(segmenter, clouds):
+    """categorize="eq4": the released sum over every bank image, whatever the prototypes (here one per category)."""
+    bank = segmenter.bank
+    assert all(len(p) == 2 for p in bank.prototypes)                        # every object already a prototype
+    one = dataclasses.replace(bank, prototypes=[p[:1] for p in bank.prototypes])
+    test = segmenter.render_test([clouds[0], clouds[3]])
+    every = segmenter.categorize_views(test)
+    assert torch.equal(BishSegmenter(one, tiny_cfg(categorize="eq4")).categorize_views(test), every)
+    assert not torch.equal(BishSegmenter(one, tiny_cfg()).categorize_views(test), every)
+    with pytest.raises(ValueError, match="categorize"):
+        BishCfg(categorize="eq5")
