@@ -189,11 +189,13 @@ def run_ablation(args) -> None:
     done = {r["name"] for r in _records(rec_path)}
     fold_state = {}
     for k in args.folds:
-        banks = {kp: fold_bank(st.store, st.folds[k].train, dataclasses.replace(
-            st.seg_cfg, bank=dataclasses.replace(st.seg_cfg.bank, k_proto=kp))) for kp in K_PROTOS}
-        segs = {v: BishSegmenter(banks[2], dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(
-            st.seg_cfg.bish, **o))) for v, o in SEG_VARIANTS.items()}
-        fold_state[k] = (BishSegmenter(banks[2], st.seg_cfg), segs, {kp: b.prototypes for kp, b in banks.items()})
+        bank = fold_bank(st.store, st.folds[k].train, st.seg_cfg)
+        protos = {kp: bank.prototypes if kp == st.seg_cfg.bank.k_proto else fold_bank(      # one bank in memory
+            st.store, st.folds[k].train, dataclasses.replace(st.seg_cfg, bank=dataclasses.replace(
+                st.seg_cfg.bank, k_proto=kp))).prototypes for kp in K_PROTOS}
+        segs = {v: BishSegmenter(bank, dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(st.seg_cfg.bish, **o)))
+                for v, o in SEG_VARIANTS.items()}
+        fold_state[k] = (BishSegmenter(bank, st.seg_cfg), segs, protos)
     clock = time.process_time                                  # CPU seconds of this process (one thread)
     with rec_path.open("a") as f:
         for k, obj in tqdm(round_robin(st.folds, args.folds, st.dataset.object_categories)):

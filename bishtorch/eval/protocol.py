@@ -223,7 +223,7 @@ def evaluate_cloud(seg: BishSegmenter, store: ViewStore, cloud: SurfelCloud, obj
         cut0 = 0.0
     test = seg.test_views(index, h, v, views=tc.views)
     t1 = time.perf_counter()
-    entry, scores = seg.pick_turn(seg.categorize_views(test))
+    entry, scores = seg.categorize_turns(test)
     c = int(scores[0].argmin())
     synchronize(dev)
     t2 = time.perf_counter()

@@ -49,6 +49,9 @@ class BishCfg:
             weighted by ``(1 + d_1) / (1 + d_j)`` (its distance ``d_j`` against the best one's ``d_1``).
         yaw_search_deg: yaw search (module docstring): the turns tried, in degrees; ``()`` = off (the paper). With
             the bank's 45-degree azimuth step, ``(0, 15, 30)`` leaves every cloud within 7.5 degrees of a view.
+        yaw_search_score: the score that picks the turn: ``"categorize"`` (the categorization's own) or
+            ``"prototypes"`` (the released score against the prototypes; with ``categorize="eq4"`` the costly
+            score then runs at the kept turn only).
     """
 
     k_test: int = 10
@@ -60,8 +63,11 @@ class BishCfg:
     max_bytes: int = 2**31
     top_k: int = 1
     yaw_search_deg: tuple[float, ...] = ()
+    yaw_search_score: str = "categorize"
 
     def __post_init__(self):
+        if self.yaw_search_score not in ("categorize", "prototypes"):
+            raise ValueError(f"yaw_search_score must be 'categorize' or 'prototypes', got {self.yaw_search_score!r}")
         if self.categorize not in ("released", "symmetric", "eq4"):
             raise ValueError(f"categorize must be 'released', 'symmetric' or 'eq4', got {self.categorize!r}")
         if self.top_k < 1:
@@ -195,10 +201,10 @@ class BishSegmenter:
         B, V = test.valid.shape
         return D.reshape(B, V, -1).masked_fill(~test.valid[..., None], INF_COST)
 
-    def categorize_views(self, test: TestViews) -> Tensor:
+    def categorize_views(self, test: TestViews, variant: str | None = None) -> Tensor:
         """``[B, C]`` scores against the prototypes, or every bank image with ``categorize="eq4"`` (unused views
-        count 0 in the released sum)."""
-        variant = self.cfg.bish.categorize
+        count 0 in the released sum); ``variant`` overrides ``cfg.bish.categorize``."""
+        variant = variant or self.cfg.bish.categorize
         if variant == "eq4":
             images, key, variant = torch.arange(len(self.bank.image_object)), "all", "released"
         else:
@@ -225,6 +231,18 @@ class BishSegmenter:
         k = best.argmin(1)                                               # first turn on ties
         entry = torch.arange(s.shape[0], device=s.device) * n + k
         return entry, scores[entry]
+
+    def categorize_turns(self, test: TestViews) -> tuple[Tensor, Tensor]:
+        """Categorize :meth:`render_test`'s batch, the yaw search included.
+
+        Returns:
+            ``entry [B]`` the batch entry (kept turn) of each cloud and its ``[B, C]`` category scores.
+        """
+        cfg = self.cfg.bish
+        if len(cfg.yaw_turns) == 1 or cfg.yaw_search_score == "categorize":
+            return self.pick_turn(self.categorize_views(test))
+        entry = self.pick_turn(self.categorize_views(test, "released"))[0]      # the prototypes' score picks
+        return entry, torch.cat([self.categorize_views(_one(test, int(e))) for e in entry])
 
     def segment_views(self, cloud: SurfelCloud, test: TestViews, b: int, category: int) -> Prediction:
         """Segment cloud ``cloud`` (entry ``b`` of ``test``) with the bank images of ``category``."""
@@ -265,7 +283,7 @@ class BishSegmenter:
     def categorize(self, clouds: list[SurfelCloud] | SurfelCloud, views: Tensor | None = None) -> list[str]:
         """Predicted category of each cloud (ties: the first category in sorted order)."""
         clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
-        scores = self.pick_turn(self.categorize_views(self.render_test(clouds, views)))[1]
+        scores = self.categorize_turns(self.render_test(clouds, views))[1]
         return [self.bank.categories[int(i)] for i in scores.argmin(1)]
 
     def segment(self, cloud: SurfelCloud, category: str, views: Tensor | None = None) -> Prediction:
@@ -281,7 +299,7 @@ class BishSegmenter:
         """Categorize, then segment with the predicted category, for one cloud or a batch."""
         clouds = [clouds] if isinstance(clouds, SurfelCloud) else clouds
         test = self.render_test(clouds, views)
-        entry, scores = self.pick_turn(self.categorize_views(test))
+        entry, scores = self.categorize_turns(test)
         out = []
         for b, cloud in enumerate(clouds):
             c = int(scores[b].argmin())

@@ -110,9 +110,10 @@ def run_demo(data: DataCfg, seg_cfg: SegmenterCfg, out_dir: str | Path, device: 
     t_bank = time.perf_counter() - t_bank
     t_pred = time.perf_counter()
     test = segmenter.render_test([cloud])
-    scores = segmenter.categorize_views(test)[0]
+    entry, scores = segmenter.categorize_turns(test)
+    scores = scores[0]
     c = int(scores.argmin())
-    pred = segmenter.segment_views(cloud, test, 0, c)
+    pred = segmenter.segment_views(cloud, test, int(entry[0]), c)
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     t_pred = time.perf_counter() - t_pred

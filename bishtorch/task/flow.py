@@ -194,10 +194,11 @@ def segment_cluster(cloud: SurfelCloud, scan_poses: Tensor, surfels, segmenter: 
     else:
         views = None
     test = _timed(lambda: segmenter.render_test([cloud], views), seconds, "render")
-    scores = _timed(lambda: segmenter.categorize_views(test), seconds, "categorize")[0]
+    entry, scores = _timed(lambda: segmenter.categorize_turns(test), seconds, "categorize")
+    e, scores = int(entry[0]), scores[0]
     c = int(scores.argmin())
-    pred = _timed(lambda: segmenter.segment_views(cloud, test, 0, c), seconds, "segment")
-    used = test.valid[0] if views is None else views.to(dev)
+    pred = _timed(lambda: segmenter.segment_views(cloud, test, e, c), seconds, "segment")
+    used = test.valid[e] if views is None else views.to(dev)
     return pred._replace(scores=scores), used, flt, seconds
 
 

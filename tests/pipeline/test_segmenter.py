@@ -180,3 +180,25 @@ def test_eq4_scores_against_every_bank_image(segmenter, clouds):
     assert not torch.equal(BishSegmenter(one, tiny_cfg()).categorize_views(test), every)
     with pytest.raises(ValueError, match="categorize"):
         BishCfg(categorize="eq5")
+
+
+def test_yaw_search_scored_by_the_prototypes(segmenter, clouds):
+    """yaw_search_score="prototypes": the released score against the prototypes picks the turn, eq. 4 then scores
+    the kept turn only."""
+    from bishtorch.data.orient import yaw_cloud
+
+    bank = dataclasses.replace(segmenter.bank, prototypes=[p[:1] for p in segmenter.bank.prototypes])
+    turns = dict(yaw_search_deg=(0.0, 10.0, -20.0))
+    cheap = BishSegmenter(bank, tiny_cfg(categorize="eq4", yaw_search_score="prototypes", **turns))
+    turned = yaw_cloud(clouds[1], 20.0)
+    test = cheap.render_test([turned])
+    entry, scores = cheap.categorize_turns(test)
+    released = BishSegmenter(bank, tiny_cfg(**turns)).categorize_views(test)          # [3, C], one per turn
+    assert int(entry[0]) == int(released.amin(1).argmin())
+    eq4 = BishSegmenter(bank, tiny_cfg(categorize="eq4", **turns)).categorize_views(test)
+    torch.testing.assert_close(scores[0], eq4[int(entry[0])])
+    assert not torch.equal(released[int(entry[0])], eq4[int(entry[0])])
+    (p,) = cheap.predict(turned)
+    assert p.turn_deg == turns["yaw_search_deg"][int(entry[0])]
+    with pytest.raises(ValueError, match="yaw_search_score"):
+        BishCfg(yaw_search_score="best")
