@@ -51,8 +51,9 @@ VARIANTS = {
     "paper": ({}, {}),
     "search3": ({"yaw_search_deg": (0.0, 15.0, 30.0)}, {}),
     "search5": ({"yaw_search_deg": (0.0, 9.0, 18.0, 27.0, 36.0)}, {}),
-    "eq4": ({}, {"k_proto": 10**6}),
-    "eq4-search3": ({"yaw_search_deg": (0.0, 15.0, 30.0)}, {"k_proto": 10**6}),
+    "eq4": ({"categorize": "eq4"}, {}),
+    "eq4-search5p": ({"categorize": "eq4", "yaw_search_deg": (0.0, 9.0, 18.0, 27.0, 36.0),
+                      "yaw_search_score": "prototypes"}, {}),
 }
 K_PROTOS = (2, 3, 5, 8)                                        # ablation: prototypes per category
 SEG_VARIANTS = {"top1-knn": {}, "top3-knn": {"top_k": 3}}     # the graph cut: 30-50 s on a 25k-point cloud
@@ -132,8 +133,17 @@ def run_yaw(args) -> None:
     st = setup(args, variants={v: VARIANTS[v] for v in args.variants}, yaws=args.yaws, per_category=args.per_category)
     rec_path = st.out / "records.jsonl"
     done = {(r["variant"], r["yaw_deg"], r["name"]) for r in _records(rec_path)}
-    segs = {k: {v: BishSegmenter(fold_bank(st.store, st.folds[k].train, variant_cfg(st.seg_cfg, v)),
-                                 variant_cfg(st.seg_cfg, v)) for v in args.variants} for k in args.folds}
+    segs: dict = {}
+    for k in args.folds:                                      # variants with the same bank share it and its slabs
+        banks: dict = {}
+        segs[k] = {}
+        for v in args.variants:
+            cfg = variant_cfg(st.seg_cfg, v)
+            key = json.dumps(dataclasses.asdict(cfg.bank), sort_keys=True)
+            if key not in banks:
+                banks[key] = BishSegmenter(fold_bank(st.store, st.folds[k].train, cfg), cfg)
+            segs[k][v] = BishSegmenter(banks[key].bank, cfg)
+            segs[k][v]._prepared = banks[key]._prepared
     with rec_path.open("a") as f:
         for k, obj in tqdm(round_robin(st.folds, args.folds, st.dataset.object_categories, args.per_category)):
             for yaw in args.yaws:
@@ -184,54 +194,57 @@ def run_ablation(args) -> None:
     """Per test cloud of the chosen folds: its distances to every training image once (categorization variants,
     :func:`categorize_all`), and its segmentation with the true category under each :data:`SEG_VARIANTS` (the
     segmentation of a correctly categorized cloud does not depend on how it was categorized)."""
-    st = setup(args, k_protos=K_PROTOS, seg_variants=SEG_VARIANTS)
+    seg_variants = {v: SEG_VARIANTS[v] for v in args.seg_variants}
+    st = setup(args, k_protos=K_PROTOS, seg_variants=seg_variants)
     rec_path = st.out / "records.jsonl"
     done = {r["name"] for r in _records(rec_path)}
-    fold_state = {}
-    for k in args.folds:
-        bank = fold_bank(st.store, st.folds[k].train, st.seg_cfg)
-        protos = {kp: bank.prototypes if kp == st.seg_cfg.bank.k_proto else fold_bank(      # one bank in memory
-            st.store, st.folds[k].train, dataclasses.replace(st.seg_cfg, bank=dataclasses.replace(
-                st.seg_cfg.bank, k_proto=kp))).prototypes for kp in K_PROTOS}
-        segs = {v: BishSegmenter(bank, dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(st.seg_cfg.bish, **o)))
-                for v, o in SEG_VARIANTS.items()}
-        fold_state[k] = (BishSegmenter(bank, st.seg_cfg), segs, protos)
     clock = time.process_time                                  # CPU seconds of this process (one thread)
+    pairs = round_robin(st.folds, args.folds, st.dataset.object_categories)
     with rec_path.open("a") as f:
-        for k, obj in tqdm(round_robin(st.folds, args.folds, st.dataset.object_categories)):
-            seg, segs, protos = fold_state[k]
-            every = torch.arange(len(seg.bank.image_object))
-            name, cloud = st.dataset.names[obj], st.clouds[obj]
-            if name in done:
+        for k in args.folds:                                   # one fold's bank in memory at a time
+            todo = [o for kk, o in pairs if kk == k and st.dataset.names[o] not in done]
+            if not todo:
                 continue
-            t = {"cut": st.store.cut_s[obj]}
-            t0 = clock()
-            index = render_views(CloudBatch.from_clouds([cloud]), st.seg_cfg.views, st.seg_cfg.render).index
-            t1 = clock()
-            test = seg.test_views(index, st.store.test_h[obj], st.store.test_v[obj])
-            c_paper = int(seg.categorize_views(test)[0].argmin())
-            t2 = clock()
-            D = seg._distances(test, every, "all")[0]                               # [V, M]
-            t3 = clock()
-            t.update({"render": t1 - t0, "categorize_K=2": t2 - t1, "categorize_eq4": t3 - t2})
-            pred = categorize_all(D, test.valid[0], seg.bank, protos)
-            if pred["K=2"] != c_paper:
-                raise RuntimeError(f"{name}: K=2 from the full matrix ({pred['K=2']}) differs from the "
-                                   f"segmenter's ({c_paper})")
-            c_true = seg.bank.categories.index(cloud.category)
-            known = cloud.labels >= 0
-            correct = {}
-            for v, sv in segs.items():
-                t4 = clock()
-                lab = sv.segment_views(cloud, test, 0, c_true).labels.cpu()
-                t[f"segment_{v}"] = clock() - t4
-                correct[v] = int((lab[known] == cloud.labels[known]).sum())
-            rec = {"name": name, "category": cloud.category, "fold": k, "num_points": int(known.sum()),
-                   "images": {"K=2": int(len(seg.bank.prototype_images())), "eq4": len(every)},
-                   "predicted": {v: seg.bank.categories[c] for v, c in pred.items()},
-                   "num_correct_true_category": correct, "time_s": t}
-            f.write(json.dumps(rec) + "\n")
-            f.flush()
+            bank = fold_bank(st.store, st.folds[k].train, st.seg_cfg)
+            protos = {kp: bank.prototypes if kp == st.seg_cfg.bank.k_proto else fold_bank(
+                st.store, st.folds[k].train, dataclasses.replace(st.seg_cfg, bank=dataclasses.replace(
+                    st.seg_cfg.bank, k_proto=kp))).prototypes for kp in K_PROTOS}
+            seg = BishSegmenter(bank, st.seg_cfg)
+            segs = {v: BishSegmenter(bank, dataclasses.replace(st.seg_cfg, bish=dataclasses.replace(
+                st.seg_cfg.bish, **o))) for v, o in seg_variants.items()}
+            for sv in segs.values():
+                sv._prepared = seg._prepared                   # one set of prepared bank slabs per fold
+            every = torch.arange(len(seg.bank.image_object))
+            for obj in tqdm(todo, desc=f"fold {k}"):
+                name, cloud = st.dataset.names[obj], st.clouds[obj]
+                t = {"cut": st.store.cut_s[obj]}
+                t0 = clock()
+                index = render_views(CloudBatch.from_clouds([cloud]), st.seg_cfg.views, st.seg_cfg.render).index
+                t1 = clock()
+                test = seg.test_views(index, st.store.test_h[obj], st.store.test_v[obj])
+                c_paper = int(seg.categorize_views(test)[0].argmin())
+                t2 = clock()
+                D = seg._distances(test, every, "all")[0]                               # [V, M]
+                t3 = clock()
+                t.update({"render": t1 - t0, "categorize_K=2": t2 - t1, "categorize_eq4": t3 - t2})
+                pred = categorize_all(D, test.valid[0], seg.bank, protos)
+                if pred["K=2"] != c_paper:
+                    raise RuntimeError(f"{name}: K=2 from the full matrix ({pred['K=2']}) differs from the "
+                                       f"segmenter's ({c_paper})")
+                c_true = seg.bank.categories.index(cloud.category)
+                known = cloud.labels >= 0
+                correct = {}
+                for v, sv in segs.items():
+                    t4 = clock()
+                    lab = sv.segment_views(cloud, test, 0, c_true).labels.cpu()
+                    t[f"segment_{v}"] = clock() - t4
+                    correct[v] = int((lab[known] == cloud.labels[known]).sum())
+                rec = {"name": name, "category": cloud.category, "fold": k, "num_points": int(known.sum()),
+                       "images": {"K=2": int(len(seg.bank.prototype_images())), "eq4": len(every)},
+                       "predicted": {v: seg.bank.categories[c] for v, c in pred.items()},
+                       "num_correct_true_category": correct, "time_s": t}
+                f.write(json.dumps(rec) + "\n")
+                f.flush()
 
 
 def summarize(records: list[dict]) -> dict:
@@ -328,6 +341,41 @@ def ablation_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def select(ablation: dict, yaw: dict, plain: str, search: str) -> dict:
+    """The selection rule of ``experiments/selection/README.md`` applied to the ablation table and a yaw summary
+    (``plain`` / ``search``: the chosen mode's yaw variants without and with the search)."""
+    rows = ablation["rows"]
+    pick: dict = {"steps": []}
+    cands = {}
+    for mode in dict.fromkeys(r["mode"] for r in rows):
+        cat_rows = [r for r in rows if r["mode"] == mode and r["segment"] == "top1-knn"
+                    and not r["categorize"].startswith("true")]
+        best = max(r["cat_acc"] for r in cat_rows)
+        near = [r for r in cat_rows if r["cat_acc"] >= best - 1.0]
+        cands[mode] = min(near, key=lambda r: r["time_s_median"])
+        pick["steps"].append(f"1. {mode}: best Cat. {best:.2f} %; within 1 point: "
+                             f"{', '.join(r['categorize'] for r in near)}; cheapest: {cands[mode]['categorize']}")
+    mode = max(cands, key=lambda m: cands[m]["seg_acc"])
+    pick["steps"].append("3. mode: " + ", ".join(f"{m} {r['categorize']} Segm. {r['seg_acc']:.2f} %"
+                                                 for m, r in cands.items()) + f" -> {mode}")
+    ceil = [r for r in rows if r["mode"] == mode and r["categorize"].startswith("true")]
+    best = max(r["seg_acc"] for r in ceil)
+    seg = min([r for r in ceil if r["seg_acc"] >= best - 0.2], key=lambda r: r["time_s_median"])
+    pick["steps"].append(f"2. segmentation ({mode}, true category): " + ", ".join(
+        f"{r['segment']} {r['seg_acc']:.2f} %" for r in ceil) + f" -> {seg['segment']}")
+    spread = {v: {"cat": yaw["variants"][v]["cat_max"] - yaw["variants"][v]["cat_min"],
+                  "seg": yaw["variants"][v]["seg_max"] - yaw["variants"][v]["seg_min"]} for v in (plain, search)}
+    unflat = max(spread[plain].values()) > 2.0
+    flatter = sum(spread[search].values()) < sum(spread[plain].values())
+    pick["steps"].append(f"4. yaw ({yaw['clouds']} clouds): spread of Cat. / Segm. over 0-45 degrees without the "
+                         f"search {spread[plain]['cat']:.1f} / {spread[plain]['seg']:.1f} points, with it "
+                         f"{spread[search]['cat']:.1f} / {spread[search]['seg']:.1f} -> search "
+                         f"{'on' if unflat and flatter else 'off'}")
+    pick.update({"mode": mode, "categorize": cands[mode]["categorize"], "segment": seg["segment"],
+                 "yaw_search": unflat and flatter, "yaw_spread": spread})
+    return pick
+
+
 def plot(summary: dict, title: str) -> bytes:
     from bishtorch.viz import figure_png, pyplot
 
@@ -360,11 +408,18 @@ def main() -> None:
     a = sub.add_parser("ablation", help="categorization and segmentation variants on the same clouds")
     a.add_argument("overrides", nargs="*")
     a.add_argument("--folds", nargs="+", type=int, default=[0, 1, 2, 3])
+    a.add_argument("--seg-variants", nargs="+", default=list(SEG_VARIANTS), choices=list(SEG_VARIANTS))
     a.add_argument("--out", required=True)
     b = sub.add_parser("ablation-summary", help="the ablation table of one or more ablation run folders")
     b.add_argument("runs", nargs="+", help="MODE=FOLDER, e.g. fidelity=outputs/selection/ablation-psb15-fidelity")
     b.add_argument("--json", required=True)
     b.add_argument("--md", required=True)
+    c = sub.add_parser("select", help="apply the selection rule to the ablation and yaw summaries")
+    c.add_argument("ablation")
+    c.add_argument("yaw")
+    c.add_argument("--plain", default="eq4")
+    c.add_argument("--search", default="eq4-search5p")
+    c.add_argument("--json", required=True)
     s = sub.add_parser("summary", help="summarize a yaw run folder")
     s.add_argument("run")
     s.add_argument("--json", required=True)
@@ -388,6 +443,12 @@ def main() -> None:
         write_json(args.json, result)
         Path(args.md).write_text(ablation_markdown(result))
         print(Path(args.md).read_text())
+        return
+    if args.cmd == "select":
+        pick = select(json.loads(Path(args.ablation).read_text()), json.loads(Path(args.yaw).read_text()),
+                      args.plain, args.search)
+        write_json(args.json, {"ablation": args.ablation, "yaw": args.yaw, **pick})
+        print("\n".join(pick["steps"]))
         return
     run = Path(args.run)
     records = [json.loads(line) for line in (run / "records.jsonl").read_text().splitlines() if line]
