@@ -4,8 +4,8 @@ pipeline, and the physics (MuJoCo) success column beside the geometric one.
 
 Each function takes the trials summary (the dict of ``summary.json`` or its path; summaries written before the
 variants existed have only ``filter`` / ``no_filter``). Paper values are shown where ``experiments/paper_results.json``
-has them (Table IV's phase times) and where the paper's text gives them (:data:`PAPER_TEXT`: Sec. IV-B says that
-only three grasps failed with the filter, i.e. 21 of 24 at the full scan); Fig. 11 and Fig. 12 are plots whose bar
+has them (Table IV's phase times; its ``trials`` block: what the text of Sec. IV-B says of Fig. 11, that only three
+grasps failed with the filter, i.e. 21 of 24 at the full scan); Fig. 11 and Fig. 12 are plots whose bar
 values the paper does not give, so they are drawn beside ours only if a ``fig_11`` / ``fig_12`` entry is ever added
 to that file (``{"filter": {"25": n, ...}, "no_filter": {...}}`` and ``{"filter": {"25": {cause: n}}, ...}``).
 """
@@ -16,7 +16,7 @@ from bishtorch.paths import REPO_ROOT
 from bishtorch.provenance import read_json
 
 __all__ = ["load_summary", "paper_results", "plot_fig11", "plot_fig12", "table_iv_markdown", "table_iv_rows",
-           "TABLE_IV_PHASES", "PAPER_TEXT", "variants", "success_rows", "failure_rows", "additions_rows"]
+           "TABLE_IV_PHASES", "paper_text", "variants", "success_rows", "failure_rows", "additions_rows"]
 
 PAPER_RESULTS = REPO_ROOT / "experiments" / "paper_results.json"
 # (our phase key, the paper's Table IV row name)
@@ -24,9 +24,6 @@ TABLE_IV_PHASES = (("cluster_extraction", "Object cluster extraction"), ("filter
                    ("classification_segmentation", "Classification and segmentation (BiSH-PA)"),
                    ("grasp_planning", "Grasp planning (GPD)"), ("motion_planning", "Motion planning (MoveIt)"))
 SETTINGS = (("filter", "filter on"), ("no_filter", "filter off"))
-# what the paper's text says of Fig. 11 (Sec. IV-B): "Only three grasping failures occurred ... when the
-# viewpoint-aware filter was applied" (24 trials)
-PAPER_TEXT = {"filter": {"100": 21}, "source": "Sec. IV-B text: three failures of 24 with the filter"}
 
 
 def load_summary(summary) -> dict:
@@ -40,6 +37,12 @@ def paper_results(path: str | Path = PAPER_RESULTS) -> dict:
     return read_json(p) if p.is_file() else {}
 
 
+def paper_text(paper: dict | None = None) -> dict:
+    """What the paper's text gives of Fig. 11: the ``trials`` block of ``paper`` (default: the numbers file),
+    ``{"successes": {setting: {level: n}}, "label": ..., "source": ...}``; ``{}`` when absent."""
+    return (paper_results() if paper is None else paper).get("trials", {})
+
+
 def variants(summary) -> list[tuple[str, str]]:
     """``(key, name)`` of the summary's variants, in order (old summaries: filter on / off)."""
     s = load_summary(summary)
@@ -47,19 +50,20 @@ def variants(summary) -> list[tuple[str, str]]:
     return [(k, names.get(k, k)) for k in s.get("variants", [k for k, _ in SETTINGS]) if k in s["successes"]]
 
 
-def success_rows(summary) -> tuple[list[str], list[list[str]]]:
+def success_rows(summary, paper: dict | None = None) -> tuple[list[str], list[list[str]]]:
     """Successes per variant and level, geometric with the physics check in brackets, and the paper's where its
-    text gives them: ``(header, rows)``."""
+    text gives them (:func:`paper_text`): ``(header, rows)``."""
     s = load_summary(summary)
+    text = paper_text(paper)
     phys = s.get("physics_successes", {})
     rows = []
     for key, name in variants(s):
         rows.append([name, *(str(s["successes"][key][lv]) + (f" [{phys[key][lv]}]" if key in phys else "")
                              for lv in s["levels"])])
     for key, name in SETTINGS:
-        if key in PAPER_TEXT:
-            rows.append([f"paper, {name} ({PAPER_TEXT['source']})",
-                         *(str(PAPER_TEXT[key].get(lv, "-")) for lv in s["levels"])])
+        if key in text.get("successes", {}):
+            rows.append([f"paper, {name} ({text.get('label', 'text')})",
+                         *(str(text["successes"][key].get(lv, "-")) for lv in s["levels"])])
     return [f"successes (of {s['trials']}) [physics]", *(f"{lv} %" for lv in s["levels"])], rows
 
 
@@ -132,8 +136,9 @@ def plot_fig11(summary, out: str | Path, paper: dict | None = None) -> Path:
                 ax.bar([i + (k - (n_series - 1) / 2) * w for i in x], vals, w, label=f"paper, {name}", hatch="//",
                        alpha=0.6)
                 k += 1
-        if "100" in levels and "filter" in PAPER_TEXT:
-            ax.axhline(PAPER_TEXT["filter"]["100"], color="k", ls=":", lw=1,
+        said = paper_text(paper).get("successes", {}).get("filter", {})
+        if "100" in levels and "100" in said:
+            ax.axhline(said["100"], color="k", ls=":", lw=1,
                        label="paper, filter on, 100 % (text)")
         ax.set_xticks(x, [f"{lv}%" for lv in levels])
         ax.set_xlabel("scan completeness")

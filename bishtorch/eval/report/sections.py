@@ -357,7 +357,7 @@ def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
              " In brackets, the physics check of every planned grasp in MuJoCo (the target object's mesh in "
              "convex pieces, the table and the gripper at the grasp pose: close, lift 10 cm, success when the "
              "object rises with the hand and the fingers touch the part); an unplanned task fails it too."))
-    header, rows = rt.success_rows(s)
+    header, rows = rt.success_rows(s, paper.data)
     doc.table(header, rows)
     with tempfile.TemporaryDirectory() as tmp:
         f11 = rt.plot_fig11(s, Path(tmp) / "fig11.png", paper.data).read_bytes()
