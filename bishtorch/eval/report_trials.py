@@ -116,7 +116,7 @@ def plot_fig11(summary, out: str | Path, paper: dict | None = None) -> Path:
     panels = [("geometric (closing region)", s["successes"])]
     if s.get("physics_successes"):
         panels.append(("physics (MuJoCo lift)", s["physics_successes"]))
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 3.8), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels) + 2.5, 3.8), squeeze=False, sharey=True)
     n_series = len(vs) + (2 if ref else 0)
     w = 0.8 / n_series
     x = list(range(len(levels)))
@@ -140,7 +140,7 @@ def plot_fig11(summary, out: str | Path, paper: dict | None = None) -> Path:
         ax.set_title(title)
         ax.set_ylim(0, max(1, s["trials"]))
     axes[0][0].set_ylabel(f"successful grasps (of {s['trials']})")
-    axes[0][-1].legend(fontsize=7, loc="lower right")
+    axes[0][-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle("Successful grasps vs scan completeness (Fig. 11)")
     return _save(fig, out)
 
