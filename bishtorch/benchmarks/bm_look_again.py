@@ -9,8 +9,8 @@ collision world. Timed:
   voxels around the mug (at most ``NextViewCfg.max_targets``);
 - ``choose``: :func:`~bishtorch.task.look_again.choose_views`, the whole choice (targets, candidates, scores, IK
   of the best ``LookAgainCfg.top_k``, limits and collision check), target <= 0.2 s;
-- ``refine``: :func:`~bishtorch.task.refine.refine_grasps` of the best mug-handle candidates (``RefineCfg.num_grasps``), each as it is and
-  turned (``RefineCfg.iters`` Adam steps).
+- ``refine``: :func:`~bishtorch.task.refine.refine_grasps` of the best mug-handle candidates
+  (``RefineCfg.num_grasps``), each as it is and turned (``RefineCfg.iters`` Adam steps).
 
 The machine has 2 cores shared with other jobs: the load average is recorded, and the medians are upper bounds.
 """

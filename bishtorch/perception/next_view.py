@@ -11,7 +11,8 @@ to it crosses no OCCUPIED voxel, and ``u`` is the number of UNKNOWN samples befo
 voxel in front hides what is behind it unless it turns out free; ``decay = 1`` counts every unoccluded target).
 The segment is sampled every ``step_fraction`` voxels from the centre up to one voxel before the target (so the
 target's own voxel is left out; samples outside the grid count as free); all candidates x targets x samples are
-one batch of tensor lookups, chunked over the candidates. The slow twin is :func:`bishtorch._reference.scene.view_scores_naive`.
+one batch of tensor lookups, chunked over the candidates. The slow twin is
+:func:`bishtorch._reference.scene.view_scores_naive`.
 """
 
 import math

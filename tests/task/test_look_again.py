@@ -117,7 +117,8 @@ def test_planned_task_is_left_alone(partial, robot):
     ok = grasp_task(st, w["occ"], robot, "cup", "handle", TASK_CFG, q_scan=w["scan"].q, object_categories=w["objects"])
     assert ok.planned and ok.success
     r = _again(partial, robot, QUICK, res=ok)
-    assert r.success and r.evaluation["look_again"]["views"] == [] and r.evaluation["look_again"]["stopped"] == "planned"
+    again = r.evaluation["look_again"]
+    assert r.success and again["views"] == [] and again["stopped"] == "planned"
     torch.testing.assert_close(r.grasp, ok.grasp)
 
 

@@ -101,7 +101,8 @@ def test_report_of_the_variants_from_trial_files(tmp_path):
     write_json(tmp_path / "trials" / "trials" / "trial_00.json", rec)
     s = summarize(tmp_path / "trials")
     assert s["variants"] == ["filter", "no_filter", "look_again", "refine"]
-    assert s["successes"]["filter"] == {"50": 0, "100": 1} and s["physics_successes"]["no_filter"] == {"50": 0, "100": 0}
+    assert s["successes"]["filter"] == {"50": 0, "100": 1}
+    assert s["physics_successes"]["no_filter"] == {"50": 0, "100": 0}
     assert s["physics_failures"]["no_filter"]["100"] == {"object not lifted": 1}
     assert s["physics_failures"]["filter"]["50"] == {"motion planning": 1}           # unplanned: the task's cause
     assert s["plan_status"]["filter"]["50"] == {"planning budget exhausted": 1}
