@@ -412,21 +412,22 @@ def _headline(doc: Doc, rows: list[Row], paper: Paper, trials: dict | None, figu
         bars.append((what.replace("Table ", "T").replace(", ", "\n", 1), st["cat_acc"], ref.get("cat_acc"),
                      st["seg_acc"], ref.get("seg_acc")))
     if trials is not None:
-        ref = paper.data.get("trials", {})
-        top = trials["levels"][-1]
-        for key, name in (("filter", "filter on"), ("no_filter", "filter off")):
-            if key in trials.get("successes", {}):
-                theirs = ref.get("successes", {}).get(key, {}).get(top)
-                body.append([f"Grasping trials, {top} % scan, {name} (successes of {trials['trials']})",
-                             str(trials["successes"][key][top]), _NA if theirs is None else str(theirs), _NA, _NA,
-                             f"{trials['trials']} tasks", "simulated"])
+        from bishtorch.eval import report_trials as rt
+
+        ref, top = rt.paper_text(paper.data).get("successes", {}), trials["levels"][-1]
+        for key, name in rt.variants(trials):
+            theirs = ref.get(key, {}).get(top)
+            body.append([f"Grasping trials, {top} % scan, {name} (successes of {trials['trials']})",
+                         str(trials["successes"][key][top]), _NA if theirs is None else str(theirs), _NA, _NA,
+                         f"{trials['trials']} tasks", "simulated"])
     if not body:
         doc.p("No row with a counterpart in the paper.")
         return
     doc.table(["result", "Cat. (%) ours", "Cat. (%) paper", "Segm. (%) ours", "Segm. (%) paper",
                "repetitions x folds", "status"], body)
     if trials is not None and paper.data.get("trials", {}).get("source"):
-        doc.p(f"Paper's trial counts: {paper.data['trials']['source']}.")
+        doc.p(f"Paper's trial count: {paper.data['trials']['source']}. Ours: simulated scenes, geometric success "
+              "(the paper's criterion); the physics check and the failure causes are in the trials section.")
     if bars:
         doc.images([figure("figures/headline.png", fig_headline(bars), "Ours beside the paper (Tables II and III)")])
 
