@@ -156,6 +156,28 @@ def run_yaw(args) -> None:
                     f.flush()
 
 
+def run_cost(args) -> None:
+    """CPU seconds per cloud (one thread) of :func:`~bishtorch.eval.protocol.evaluate_cloud` under each variant,
+    on the first ``--clouds`` test clouds (round-robin over categories) of fold 0, at yaw 0, each variant timed on
+    the same clouds one after the other."""
+    st = setup(args, variants={v: VARIANTS[v] for v in args.variants})
+    fold = st.folds[0]
+    objs = [o for _, o in round_robin(st.folds, [0], st.dataset.object_categories)][:args.clouds]
+    out = {}
+    for v in args.variants:
+        cfg = variant_cfg(st.seg_cfg, v)
+        seg = BishSegmenter(fold_bank(st.store, fold.train, cfg), cfg)
+        evaluate_cloud(seg, st.store, st.clouds[objs[0]], objs[0])                 # warm-up: bank slabs prepared
+        cpu = []
+        for o in objs:
+            t0 = time.process_time()
+            evaluate_cloud(seg, st.store, st.clouds[o], o)
+            cpu.append(time.process_time() - t0)
+        out[v] = {"cpu_s_median": float(np.median(cpu)), "cpu_s_mean": float(np.mean(cpu)), "clouds": len(cpu)}
+        print(v, out[v], flush=True)
+    write_json(st.out / "cost.json", {"overrides": args.overrides, "variants": out, "meta": metadata("cpu")})
+
+
 def categorize_all(D, valid, bank, protos: dict[int, list[list[int]]]) -> dict[str, int]:
     """Predicted category index of one cloud under each scoring variant, from its distances to every image.
 
@@ -410,6 +432,12 @@ def main() -> None:
     a.add_argument("--folds", nargs="+", type=int, default=[0, 1, 2, 3])
     a.add_argument("--seg-variants", nargs="+", default=list(SEG_VARIANTS), choices=list(SEG_VARIANTS))
     a.add_argument("--out", required=True)
+    t = sub.add_parser("cost", help="CPU seconds per cloud of each variant")
+    t.add_argument("overrides", nargs="*")
+    t.add_argument("--variants", nargs="+", default=["paper", "eq4", "eq4-search5p"], choices=sorted(VARIANTS))
+    t.add_argument("--clouds", type=int, default=10)
+    t.add_argument("--out", required=True)
+    t.set_defaults(folds=[0])
     b = sub.add_parser("ablation-summary", help="the ablation table of one or more ablation run folders")
     b.add_argument("runs", nargs="+", help="MODE=FOLDER, e.g. fidelity=outputs/selection/ablation-psb15-fidelity")
     b.add_argument("--json", required=True)
@@ -431,6 +459,9 @@ def main() -> None:
         return
     if args.cmd == "ablation":
         run_ablation(args)
+        return
+    if args.cmd == "cost":
+        run_cost(args)
         return
     if args.cmd == "ablation-summary":
         runs = dict(a.split("=", 1) for a in args.runs)
