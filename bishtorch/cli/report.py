@@ -24,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--title", default=DEFAULT_TITLE, help="report title")
     parser.add_argument("--paper", default=str(DEFAULT_PAPER), help="the paper's numbers (JSON)")
     parser.add_argument("--trials", help="grasping-trials summary.json (bishtorch trials): Fig. 11, 12, Table IV")
+    parser.add_argument("--selection", help="selection-protocol folder (scripts/selection.py): ablation, yaw curves")
     parser.add_argument("--examples-per-category", type=int, default=2,
                         help="segmented example pictures per category and row (0: none)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -31,7 +32,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give run folders, --carry RESULTS_JSON, or both")
     try:
         write_report(args.runs, args.out, paper_path=args.paper, title=args.title,
-                     examples_per_category=args.examples_per_category, trials=args.trials, carry=args.carry)
+                     examples_per_category=args.examples_per_category, trials=args.trials, carry=args.carry,
+                     selection=args.selection)
     except (FileNotFoundError, RunFormatError) as e:
         print(f"bishtorch report: {e}", file=sys.stderr)
         return 2

@@ -214,3 +214,23 @@ def test_report_carries_rows_of_an_earlier_report(runs, tmp_path, capsys):
     assert "bad.json: row 0: missing field(s) dataset" in err and not (tmp_path / "o").exists()
     with pytest.raises(SystemExit):
         main(["report", "--out", str(tmp_path / "o")])                    # neither runs nor --carry
+
+
+def test_report_selection_section(runs, tmp_path, capsys):
+    sel = tmp_path / "selection"
+    rows = [{"mode": "fidelity", "categorize": "K=2", "segment": "top1-knn", "cat_acc": 66.0, "seg_acc": 88.9104,
+             "time_s_median": 0.4263, "time_derived": False},
+            {"mode": "clean", "categorize": "K=8", "segment": "top1-knn", "cat_acc": 81.0, "seg_acc": 89.58,
+             "time_s_median": 0.71, "time_derived": True}]
+    write_json(sel / "ablation.json", {"fold_seed": 100, "clouds": 300, "rows": rows})
+    write_json(sel / "selection.json", {"steps": ["1. clean", "2. eq4"]})
+    first = tmp_path / "first"
+    assert main(["report", str(runs), "--out", str(first), "--examples-per-category", "0"]) == 0
+    (sel / "yaw_psb15.png").write_bytes((first / "figures" / "headline.png").read_bytes())
+    out = tmp_path / "r"
+    assert main(["report", str(runs), "--selection", str(sel), "--out", str(out), "--examples-per-category", "0"]) == 0
+    md = (out / "report.md").read_text()
+    assert "## Beyond the paper: the selection protocol" in md and "fold seed 100 (300 test clouds" in md
+    assert "| fidelity | K=2 | top1-knn | 66.00 | 88.91 | 0.426 |" in md and "| 81.00 | 89.58 | 0.710* |" in md
+    assert "Selection, by the rule written before the results (`README.md` there): 1. clean; 2. eq4." in md
+    assert (out / "figures" / "selection_yaw_psb15.png").is_file()

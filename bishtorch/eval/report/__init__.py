@@ -48,6 +48,7 @@ from bishtorch.eval.report.sections import (
     _headline,
     _is_main,
     _results_rows,
+    _selection,
     _settings,
     _table2,
     _table3,
@@ -65,13 +66,15 @@ __all__ = ["DEFAULT_OUT", "DEFAULT_PAPER", "DEFAULT_TITLE", "EXAMPLES_NOTE", "SI
 def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_OUT,
                  paper_path: str | Path = DEFAULT_PAPER, title: str = DEFAULT_TITLE,
                  examples_per_category: int = 2, log: Callable[[str], None] | None = print,
-                 trials: str | Path | None = None, carry: str | Path | None = None) -> list[Path]:
+                 trials: str | Path | None = None, carry: str | Path | None = None,
+                 selection: str | Path | None = None) -> list[Path]:
     """Write the report of ``run_dirs`` (run folders, or folders / globs holding them) into ``out_dir``.
 
     ``trials``: a grasping-trials ``summary.json`` (:mod:`bishtorch.eval.trials`) for Fig. 11, Fig. 12 and Table IV.
     ``carry``: an earlier report's ``results.json``; its rows that no run of ``run_dirs`` replaces are kept, marked
     carried (:func:`~bishtorch.eval.report.collect.carried_rows`), so that a report can be rebuilt when some of
-    its run folders are gone.
+    its run folders are gone. ``selection``: a selection-protocol folder (``scripts/selection.py``: ``ablation.json``,
+    ``selection.json``, ``yaw_*.png``) for the section beyond the paper.
 
     PNG files left in ``out_dir/figures`` by a previous report are removed first. Summaries are read from each
     run's ``summary.json`` or (re)computed and written there (:func:`bishtorch.eval.summary.load_run`).
@@ -148,6 +151,8 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
 
     if trials is not None:
         _trials(doc, trials, paper, figure)
+    if selection is not None:
+        _selection(doc, selection, figure)
 
     if examples_per_category > 0:
         ex_images = []

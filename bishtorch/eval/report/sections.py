@@ -448,3 +448,28 @@ def _training_curves(doc: Doc, rows: list[Row], figure) -> None:
     if images:
         doc.h(3, "Training curves")
         doc.images(images)
+
+
+
+def _selection(doc: Doc, folder: str | Path, figure) -> None:
+    """Beyond the paper (issue 17's selection protocol): the ablation on a fold seed outside the reported ones
+    (``ablation.json``), the recorded selection (``selection.json``) and the yaw curves (``yaw_*.png``)."""
+    from bishtorch.provenance import read_json
+
+    folder = Path(folder)
+    ab = read_json(folder / "ablation.json")
+    doc.h(2, "Beyond the paper: the selection protocol")
+    doc.p(f"PSB 15, Pi1, fold seed {ab['fold_seed']} ({ab['clouds']} test clouds; never the reported seeds 0-9), "
+          f"from `{_rel(folder)}`. Segm. pools the clouds each variant categorized right; the true-category rows "
+          "are the segmentation ceiling. Time: median CPU seconds per cloud on the shared 2-core CPU (upper "
+          "bounds; * scaled from the eq. 4 time).")
+    doc.table(["mode", "categorization", "segmentation", "Cat. (%)", "Segm. (%)", "s / cloud"],
+              [[r["mode"], r["categorize"], r["segment"], fmt_acc(r["cat_acc"]), fmt_acc(r["seg_acc"]),
+                fmt_time(r["time_s_median"]) + ("*" if r.get("time_derived") else "")] for r in ab["rows"]])
+    sel = folder / "selection.json"
+    if sel.is_file():
+        doc.p("Selection, by the rule written before the results (`README.md` there): "
+              + "; ".join(read_json(sel).get("steps", [])) + ".")
+    doc.images([figure(f"figures/selection_{png.stem}.png", png.read_bytes(),
+                       f"Accuracy against yaw ({png.stem.removeprefix('yaw_').replace('_', ', ')}), bank unchanged")
+                for png in sorted(folder.glob("yaw_*.png"))])
