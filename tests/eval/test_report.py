@@ -205,8 +205,12 @@ def test_report_carries_rows_of_an_earlier_report(runs, tmp_path, capsys):
     assert "figures/curves_pointnet-new.png" in md and (out / "figures" / "curves_pointnet-new.png").is_file()
     assert not list((out / "figures").glob("per_category_*psb2-bish-pa-pi2*"))  # carried: no per-run detail
     # carrying the output's own results.json works (read before it is rewritten), and bad files are named
+    drawn = sorted(p.name for p in (out / "figures").glob("per_category_*.png"))
+    assert drawn == ["per_category_tiii-psb2-pointnet-200-epochs-fidelity-knn-released-as-distributed.png"]
     assert main(["report", "--carry", str(out / "results.json"), "--out", str(out)]) == 0
     assert len(read_json(out / "results.json")) == 5
+    assert sorted(p.name for p in (out / "figures").glob("per_category_*.png")) == drawn   # kept, as drawn
+    assert "per category (carried: drawn by the earlier report)" in (out / "report.md").read_text()
     bad = tmp_path / "bad.json"
     write_json(bad, [{"table": "II"}])
     assert main(["report", "--carry", str(bad), "--out", str(tmp_path / "o")]) == 2

@@ -104,6 +104,9 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         return path
 
     fig_dir = out_dir / "figures"
+    kept = {fig_dir / f"{kind}_{r.slug}.png": r for r in rows if r.carried is not None
+            for kind in ("per_category", "confusion")}        # a carried row's pictures, made from its runs
+    kept = {path: path.read_bytes() for path in kept if path.is_file()}
     for old in [*fig_dir.glob("*.png"), *(fig_dir / "examples").rglob("*.png")]:
         old.unlink()  # figures of a previous report
     results = _results_rows(rows, paper)
@@ -124,15 +127,22 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     _completeness(doc, rows, paper, figure)
     _all_rows(doc, results)
 
+    def picture(kind: str, r: Row, make: Callable[[Row], bytes], caption: str) -> Image | None:
+        """A row's figure; a carried row's as the earlier report drew it from its runs, if still there."""
+        rel = f"figures/{kind}_{r.slug}.png"
+        if r.carried is None:
+            return figure(rel, make(r), caption)
+        png = kept.get(out_dir / rel)
+        return None if png is None else figure(rel, png, caption + " (carried: drawn by the earlier report)")
+
     doc.h(2, "Per-category accuracy")
-    doc.images([figure(f"figures/per_category_{r.slug}.png", fig_per_category(r),
-                       f"{r.label}: categorization and "
-                       f"segmentation accuracy per category") for r in rows if r.per_category() and not r.scan])
+    doc.images([im for r in rows if (r.per_category() or r.carried is not None) and not r.scan
+                if (im := picture("per_category", r, fig_per_category,
+                                  f"{r.label}: categorization and segmentation accuracy per category"))])
     doc.h(2, "Confusion matrices")
     doc.p("Rows: true category, columns: predicted; counts summed over repetitions.")
-    doc.images([figure(f"figures/confusion_{r.slug}.png", fig_confusion(r),
-                       f"Confusion, {r.label}")
-                for r in rows if _is_main(r) and r.stats["n_clouds"] and r.carried is None])
+    doc.images([im for r in rows if _is_main(r) and r.stats["n_clouds"]
+                if (im := picture("confusion", r, fig_confusion, f"Confusion, {r.label}"))])
     doc.h(2, "Time per cloud")
     timed = [r for r in rows if r.table == "II" and r.stats["stage_means"]]
     timed = timed or [r for r in rows if r.stats["stage_means"]]
