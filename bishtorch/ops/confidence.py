@@ -23,7 +23,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_shape
+from bishtorch.checks import check_shape, check_tensor
 from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.hausdorff import BIG, RowFeatures, row_features
 from bishtorch.ops.slabs import HV, SlabsHV
@@ -156,6 +156,13 @@ def penalty_map(
         ``[V, S, W]`` float32 map, ``S`` = image extent along the slab axis (``rows = start - 1 .. end - 1``,
         columns ``x - 1``; a row ``-1`` is dropped).
     """
+    dims: dict = {}
+    check_slabs("test", test, dims)
+    check_slabs("data", data, dims)
+    check_tensor("pairs", pairs, ("V", "P", 2), "int", dims=dims)
+    check_tensor("cost", cost, ("V",), dims=dims)
+    if C is not None:
+        check_tensor("C", C, ("V", "Kt", "Kd"), dims=dims)
     return _expand_rows(*penalty_rows(test, data, pairs, cost, rotated, C))
 
 

@@ -12,11 +12,14 @@ what is returned. Not the released code's step (that is :mod:`bishtorch.ops.smoo
 Runs on the CPU (maxflow); inputs on any device, output on the input's device.
 """
 
+import math
+
 import numpy as np
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_tensor
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError
 
 
 def data_term(votes: Tensor, floor: float = 1e-3) -> Tensor:
@@ -93,6 +96,16 @@ def alpha_expansion(
     Returns:
         ``[N]`` int64 labelling on ``unary``'s device.
     """
+    dims: dict = {}
+    check_tensor("unary", unary, ("N", "L"), "float", True, dims)
+    check_tensor("idx", idx, ("N", "K"), "int", dims=dims, low=-1, high=dims["N"] - 1)
+    if weights is not None:
+        check_tensor("weights", weights, ("N", "K"), "float", True, dims)
+    if init is not None:
+        check_tensor("init", init, ("N",), "int", dims=dims, low=0, high=dims["L"] - 1)
+    if not (isinstance(lam, int | float) and not isinstance(lam, bool) and math.isfinite(lam) and lam >= 0):
+        raise InputError(f"lam: expected a finite number >= 0, got {lam!r}")
+    check_int_arg("max_cycles", max_cycles, 1)
     N, L = unary.shape
     U = unary.detach().double().cpu().numpy()
     ei, ej, ew = edges_from_knn(idx, weights)

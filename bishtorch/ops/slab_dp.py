@@ -26,7 +26,7 @@ match") and two of them still add without overflow.
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_tensor
+from bishtorch.checks import check_int_arg, check_tensor
 from bishtorch.errors import InputError
 
 INF_COST = 1 << 40
@@ -143,7 +143,13 @@ def slab_dp_backtrack(C: Tensor, m: int, n: int) -> list[tuple[int, int]]:
     Returns:
         list of ``(test slab, bank slab)``; empty when ``m == 0`` or ``n == 0``.
     """
-    pairs = slab_dp_backtrack_batch(torch.as_tensor(C)[None], m, n)[0].tolist()
+    dims: dict = {}
+    C = check_tensor("C", C, ("Kt", "Kd"), "int", dims=dims)
+    check_int_arg("m", m, 0)
+    check_int_arg("n", n, 0)
+    if m > dims["Kt"] or n > dims["Kd"]:
+        raise InputError(f"m, n: expected at most the table's [Kt={dims['Kt']}, Kd={dims['Kd']}], got {m}, {n}")
+    pairs = slab_dp_backtrack_batch(C[None], m, n)[0].tolist()
     return [(i, j) for i, j in pairs if i >= 0]
 
 

@@ -31,11 +31,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from bishtorch.checks import check_tensor
-from bishtorch.errors import InputError
+from bishtorch.checks import check_int_arg, check_tensor
+from bishtorch.errors import InputError, InputTypeError
 from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.slabs import HV, SlabsHV
-from bishtorch.structures import Slabs
+from bishtorch.structures import Slabs, check_slabs
 
 MODES = ("fidelity", "clean")
 
@@ -128,6 +128,15 @@ def pixel_map(test: SlabsHV, data: SlabsHV, pairs: HV[Tensor], H: int, W: int) -
     Returns:
         :class:`PixelMap` with ``rowmap [V, H]`` and ``colmap [V, W]``.
     """
+    check_int_arg("H", H, 1)
+    check_int_arg("W", W, 1)
+    for name, x in (("test", test), ("data", data), ("pairs", pairs)):
+        if not (hasattr(x, "h") and hasattr(x, "v")):
+            raise InputTypeError(f"{name}: expected a pair with fields h, v (HV / SlabsHV), got {type(x).__name__}")
+    for d in ("h", "v"):
+        V = {"V": check_slabs(f"test.{d}", getattr(test, d)).n.shape[0]}
+        check_slabs(f"data.{d}", getattr(data, d))
+        check_tensor(f"pairs.{d}", getattr(pairs, d), ("V", "P", 2), "int", dims=V)
     return PixelMap(axis_map(test.h, data.h, pairs.h, H), axis_map(test.v, data.v, pairs.v, W))
 
 

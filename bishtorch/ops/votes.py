@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from bishtorch.checks import check_int_arg, check_tensor
-from bishtorch.errors import InputError
+from bishtorch.errors import InputError, InputTypeError
 from bishtorch.ops._backend import to_numpy, use_numba
 
 MODES = ("fidelity", "clean")
@@ -124,6 +124,12 @@ def argmax_votes(v: Votes) -> tuple[Tensor, Tensor]:
     Returns:
         ``(labels, voted)``: ``[N]`` int64 (``-1`` = white won; meaningless where not voted) and ``[N]`` bool.
     """
+    if not isinstance(v, Votes):
+        raise InputTypeError(f"v: expected Votes (bishtorch.ops.votes.accumulate_votes), got {type(v).__name__}")
+    dims: dict = {}
+    check_tensor("v.votes", v.votes, ("N", "L1"), "float", dims=dims)
+    check_tensor("v.first", v.first, ("N", "L1"), "int", dims=dims)
+    check_tensor("v.count", v.count, ("N", "L1"), "int", dims=dims)
     N, L1 = v.votes.shape
     has = v.count > 0
     vals = torch.where(has, v.votes, -torch.inf)

@@ -14,16 +14,16 @@ from bishtorch.checks import check_tensor, trusted
 from bishtorch.data.procedural import make_object
 from bishtorch.data.surfels import SurfelCfg, mesh_to_surfels
 from bishtorch.errors import InputError, InputTypeError
-from bishtorch.ops.confidence import slab_cost_matrix
-from bishtorch.ops.graphcut import graphcut_labels
+from bishtorch.ops.confidence import penalty_map, slab_cost_matrix
+from bishtorch.ops.graphcut import alpha_expansion, graphcut_labels
 from bishtorch.ops.hausdorff import row_distance
 from bishtorch.ops.image_distance import image_distance
 from bishtorch.ops.rasterize import label_images, rasterize_surfels
-from bishtorch.ops.slab_dp import slab_dp
+from bishtorch.ops.slab_dp import slab_dp, slab_dp_backtrack
 from bishtorch.ops.slabs import HV, cut_slabs, cut_slabs_hv
 from bishtorch.ops.smoothing import knn_graph, smooth_labels
 from bishtorch.ops.transfer import pixel_map, transfer_labels
-from bishtorch.ops.votes import fill_unvoted, nearest_index, vote_labels
+from bishtorch.ops.votes import Votes, argmax_votes, fill_unvoted, nearest_index, vote_labels
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.match import argmin_first, category_scores, matched_pairs, select_slabs
 from bishtorch.pipeline.prototypes import kmedoids, object_distance_matrix
@@ -94,7 +94,34 @@ OPS = [  # (call, error class, message)
     (lambda: knn_graph(torch.tensor([[0.0, 0, float("nan")]] * 3)), InputError, "points: 3 of 9 values are NaN"),
     (lambda: nearest_index(torch.rand(4, 3), torch.rand(4, 2)), InputError, r"ref: expected shape \[R, 3\]"),
     (lambda: nearest_index(torch.rand(4, 3, dtype=torch.float64).long(), torch.rand(4, 3)), InputTypeError, "query"),
+    (lambda: slab_dp_backtrack(torch.rand(3, 2), 3, 2), InputTypeError, "C: expected an integer tensor"),
+    (lambda: slab_dp_backtrack(torch.zeros(3, 2, dtype=torch.long), 4, 2), InputError, r"m, n: expected at most"),
+    (lambda: slab_dp_backtrack(torch.zeros(3, 2, dtype=torch.long), -1, 2), InputError, "m: expected an integer >= 0"),
+    (lambda: argmax_votes((torch.zeros(2, 3),) * 4), InputTypeError, "v: expected Votes"),
+    (lambda: argmax_votes(Votes(torch.zeros(2, 3), torch.zeros(2, 2, dtype=torch.long),
+                                torch.zeros(2, 3, dtype=torch.long), torch.tensor(0.0))), InputError,
+     r"v.first: expected shape \[N=2, L1=3\]"),
+    (lambda: alpha_expansion(torch.rand(4, 2), torch.zeros(4, 3, dtype=torch.long) + 4), InputError,
+     r"idx: values must lie in \[-1, 3\]"),
+    (lambda: alpha_expansion(torch.rand(4, 2), torch.zeros(4, 3, dtype=torch.long), lam=float("nan")), InputError,
+     "lam: expected a finite number >= 0"),
+    (lambda: alpha_expansion(torch.rand(4, 2), torch.zeros(4, 3, dtype=torch.long), init=torch.full((4,), 2)),
+     InputError, r"init: values must lie in \[0, 1\]"),
+    (lambda: alpha_expansion(torch.rand(4, 2), torch.zeros(4, 3, dtype=torch.long), max_cycles=0), InputError,
+     "max_cycles: expected an integer >= 1"),
+    (lambda: pixel_map("slabs", "slabs", HV(None, None), 8, 8), InputTypeError, "test: expected a pair with fields"),
+    (lambda: pixel_map(*_slabs_hv(), HV(*(torch.zeros(1, 2, 2, dtype=torch.long),) * 2), 0, 8), InputError,
+     "H: expected an integer >= 1"),
+    (lambda: pixel_map(*_slabs_hv(), HV(*(torch.zeros(2, 2, 2, dtype=torch.long),) * 2), 8, 8), InputError,
+     r"pairs.h: expected shape \[V=1, P, 2\]"),
+    (lambda: penalty_map(_slabs_hv()[0].h, _slabs_hv()[0].h, torch.zeros(1, 2, 2), torch.zeros(1), False),
+     InputTypeError, "pairs: expected an integer tensor"),
 ]
+
+
+def _slabs_hv():
+    s = cut_slabs_hv(torch.ones(1, 8, 8, dtype=torch.bool), 3)
+    return s, s
 
 
 def _votes(**kw):
