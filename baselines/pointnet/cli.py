@@ -31,7 +31,7 @@ import torch
 import torch.distributed as dist
 from tqdm.auto import tqdm
 
-from baselines.pointnet.config import TrainRunCfg, settings_key
+from baselines.pointnet.config import TRANSFER_NEUTRAL, TrainRunCfg, settings_key
 from baselines.pointnet.curves import plot_run_curves
 from baselines.pointnet.data import ObjectCloudSource
 from baselines.pointnet.evaluation import Predictions, fold_metrics
@@ -130,8 +130,7 @@ def _fold_key(cfg: TrainRunCfg, fold, tasks, pre_names: dict) -> str:
             "trainer": key["cfg"],
             "model": key["model"],
             "tasks": tasks,
-            "transfer": {k: v for k, v in dataclasses.asdict(cfg.transfer).items()   # no packed file: the key
-                         if not (k == "packed" and v is None)},                     # of runs before it
+            "transfer": {k: v for k, v in dataclasses.asdict(cfg.transfer).items() if k not in TRANSFER_NEUTRAL},
             "pre": pre_names,
             "test": np.asarray(fold.test).tolist(),
             "train": np.asarray(fold.train).tolist(),

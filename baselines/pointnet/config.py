@@ -11,7 +11,8 @@ from bishtorch.checks import check_at_least, check_positive, check_setting
 from bishtorch.data.dataset import DataCfg
 from bishtorch.device import check_device_name
 
-__all__ = ["TrainCfg", "TransferCfg", "TrainRunCfg", "RESULT_NEUTRAL", "TRAJECTORY_NEUTRAL", "settings_key"]
+__all__ = ["TrainCfg", "TransferCfg", "TrainRunCfg", "RESULT_NEUTRAL", "TRAJECTORY_NEUTRAL", "TRANSFER_NEUTRAL",
+           "settings_key"]
 
 
 @dataclass
@@ -117,6 +118,8 @@ RESULT_NEUTRAL = frozenset(
 #: ... plus those that change when training stops or how the test is run, not a checkpoint's trajectory (a
 #: checkpoint resumes across them; a finished fold is re-evaluated when they change).
 TRAJECTORY_NEUTRAL = RESULT_NEUTRAL | {"epochs", "patience", "eval_points"}
+#: Pre-training settings that only say where the same clouds are read from (a packed copy of them).
+TRANSFER_NEUTRAL = frozenset({"packed"})
 #: Architecture settings that change speed only (``layout``: both layouts share parameters and results).
 _MODEL_NEUTRAL = frozenset({"layout"})
 

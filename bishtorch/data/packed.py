@@ -12,6 +12,7 @@ not for rendering (BiSH-PA needs the meshes' surfels).
 """
 
 import hashlib
+import io
 import json
 from pathlib import Path
 
@@ -57,12 +58,9 @@ def pack_dataset(dataset: ObjectDataset, path: str | Path, settings: dict | None
     meta = {"format": FORMAT, "names": dataset.names, "object_categories": dataset.object_categories,
             "label_names": {c: list(dataset.label_names(c)) for c in dataset.categories},
             "settings": settings or {}, "sha256": _digest(arrays)}
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part.npz")
-    np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
-    write_bytes(path, tmp.read_bytes())
-    tmp.unlink()
-    return path
+    buf = io.BytesIO()
+    np.savez_compressed(buf, meta=np.array(json.dumps(meta)), **arrays)
+    return write_bytes(path, buf.getvalue())
 
 
 class PackedDataset:

@@ -104,9 +104,9 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         return path
 
     fig_dir = out_dir / "figures"
-    kept = {fig_dir / f"{kind}_{r.slug}.png": r for r in rows if r.carried is not None
-            for kind in ("per_category", "confusion")}        # a carried row's pictures, made from its runs
-    kept = {path: path.read_bytes() for path in kept if path.is_file()}
+    carried = (fig_dir / f"{kind}_{r.slug}.png" for r in rows if r.carried is not None
+               for kind in ("per_category", "confusion"))
+    kept = {path: path.read_bytes() for path in carried if path.is_file()}   # a carried row's pictures
     for old in [*fig_dir.glob("*.png"), *(fig_dir / "examples").rglob("*.png")]:
         old.unlink()  # figures of a previous report
     results = _results_rows(rows, paper)
@@ -160,7 +160,7 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
               f"{fmt_time(r['std_s'])} s ({t4.get('title', '')}).")
 
     if trials is not None:
-        _trials(doc, trials, paper, figure)
+        _trials(doc, trials_summary, trials, paper, figure)
     if selection is not None:
         _selection(doc, selection, figure)
 

@@ -24,7 +24,7 @@ from bishtorch.eval.report.collect import (
 )
 from bishtorch.eval.report.document import Doc
 from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_headline
-from bishtorch.provenance import write_bytes
+from bishtorch.provenance import read_json, write_bytes
 
 
 def _write_bytes(path: Path, data: bytes) -> Path:
@@ -327,13 +327,13 @@ def _is_main(row: Row) -> bool:
 
 
 
-def _trials(doc: "Doc", path: str | Path, paper: "Paper", figure) -> None:
-    """Fig. 11, Fig. 12 and Table IV from a trials summary (:mod:`bishtorch.eval.report_trials`)."""
+def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> None:
+    """Fig. 11, Fig. 12 and Table IV from a trials summary ``s`` (:mod:`bishtorch.eval.report_trials`), read from
+    ``path``."""
     import tempfile
 
     from bishtorch.eval import report_trials as rt
 
-    s = rt.load_summary(Path(path))
     doc.h(2, "Grasping trials (Fig. 11, Fig. 12, Table IV)")
     parts = ", ".join(f"{c}: {p}" for c, p in s.get("parts", {}).items())
     vs = rt.variants(s)
@@ -454,8 +454,6 @@ def _training_curves(doc: Doc, rows: list[Row], figure) -> None:
 def _selection(doc: Doc, folder: str | Path, figure) -> None:
     """Beyond the paper (issue 17's selection protocol): the ablation on a fold seed outside the reported ones
     (``ablation.json``), the recorded selection (``selection.json``) and the yaw curves (``yaw_*.png``)."""
-    from bishtorch.provenance import read_json
-
     folder = Path(folder)
     ab = read_json(folder / "ablation.json")
     doc.h(2, "Beyond the paper: the selection protocol")
