@@ -9,9 +9,12 @@ becomes x, the next y; each axis points towards the side with the larger third m
 the segmenter's yaw search, ``bish.yaw_search_deg``).
 """
 
+import math
+
 import torch
 from torch import Tensor
 
+from bishtorch.errors import InputError
 from bishtorch.structures import SurfelCloud
 
 
@@ -57,8 +60,8 @@ def yaw_cloud(cloud: SurfelCloud, deg: float) -> SurfelCloud:
     Points ``[N, 3]`` and normals ``[N, 3]`` turn; radii, labels and the point order stay, so index images of the
     turned cloud index the same points. ``deg == 0`` returns ``cloud`` itself.
     """
-    if not torch.isfinite(torch.tensor(float(deg))):
-        raise ValueError(f"yaw_cloud: angle must be finite, got {deg}")
+    if not math.isfinite(deg):
+        raise InputError(f"yaw_cloud: deg: expected a finite angle, got {deg}")
     if deg == 0:
         return cloud
     R = yaw_rotation(deg, cloud.points.dtype, cloud.points.device)
