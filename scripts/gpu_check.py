@@ -25,8 +25,8 @@ The paper's PointNet recipe (Table III: 500 epochs, 2,048 points, AMP, 1 x 4 fol
 second call, ``pointnet`` (``scripts/gpu_pointnet.sh``): PointNet, then PointNet-TL pre-trained on the PSB's four
 other categories, each ``bishtorch train ... workers=8`` into ``OUT/<run>``. The labelled PSB does not travel
 (66 MB of meshes), so ``prepare --pointnet`` packs the clouds' points and labels (:mod:`bishtorch.data.packed`,
-16 MB for the PSB 15, 6 MB for the TL source) and copies Hydra, OmegaConf, antlr4 and PyYAML (pure Python) into ``.cache/gpu_check/site``, which
-the steps put on ``PYTHONPATH``; ``pointnet --dry-run`` runs the same two commands, tiny, on procedural clouds.
+16 MB for the PSB 15, 6 MB for the TL source) and copies Hydra, OmegaConf, antlr4 and PyYAML (pure Python)
+into ``.cache/gpu_check/site``, which the steps put on ``PYTHONPATH``; ``pointnet --dry-run`` runs the same two commands, tiny, on procedural clouds.
 """
 
 import argparse

@@ -3,8 +3,8 @@
 The labelled PSB is 66 MB of meshes and the GPU machine takes at most 64 MiB with the working tree, while
 PointNet reads only the points and labels of each cloud. :func:`pack_dataset` writes them (every point of every
 cloud, in the dataset's order) to one ``.npz``: coordinates quantized to 16 bits over each cloud's bounding box
-(error at most 1/131070 of the box per axis, under 2e-5 for a cloud in the unit sphere), labels as int16, the names,
-categories, label names, the data settings they came from and a SHA-256 of the arrays. :class:`PackedDataset`
+(error at most 1/131070 of the box per axis, under 2e-5 for a cloud in the unit sphere), labels as int16, the
+names, categories, label names, the data settings they came from and a SHA-256 of the arrays. :class:`PackedDataset`
 reads it back with :class:`~bishtorch.data.dataset.ObjectDataset`'s interface (same objects, order and folds).
 
 Normals and radii are not stored: the clouds read back have zero normals and radii, enough for PointNet and
