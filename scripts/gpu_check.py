@@ -26,7 +26,8 @@ second call, ``pointnet`` (``scripts/gpu_pointnet.sh``): PointNet, then PointNet
 other categories, each ``bishtorch train ... workers=8`` into ``OUT/<run>``. The labelled PSB does not travel
 (66 MB of meshes), so ``prepare --pointnet`` packs the clouds' points and labels (:mod:`bishtorch.data.packed`,
 16 MB for the PSB 15, 6 MB for the TL source) and copies Hydra, OmegaConf, antlr4 and PyYAML (pure Python)
-into ``.cache/gpu_check/site``, which the steps put on ``PYTHONPATH``; ``pointnet --dry-run`` runs the same two commands, tiny, on procedural clouds.
+into ``.cache/gpu_check/site``, which the steps put on ``PYTHONPATH``; ``pointnet --dry-run`` runs the same two
+commands, tiny, on procedural clouds.
 """
 
 import argparse
