@@ -13,14 +13,20 @@ count that is never slower than one thread whatever the load). More threads are 
 
 The OpenMP wait policy can only be chosen before the OpenMP runtime starts (in practice: before ``import
 torch``): :func:`prefer_passive_wait` sets it for this process if that is still possible (the ``bishtorch``
-CLI calls it first), :func:`passive_wait_env` gives the environment for a child process. This module imports
+CLI calls it first), :func:`passive_wait_env` gives the environment for a child process.
+
+Huge pages: torch's CPU allocator takes every large tensor from fresh ``mmap`` pages, and on this kind of
+machine the page faults cost more than the arithmetic (measured: allocating and filling a 512 MB tensor takes
+249 ms, 25 ms to fill it again; numpy, which asks for transparent huge pages, 61 ms). ``THP_MEM_ALLOC_ENABLE=1``
+makes torch ask for them too (57 ms); it is read when torch first allocates, so :func:`prefer_passive_wait`
+sets it with the wait policy (it changes speed only; a value already set is kept). This module imports
 torch only inside its functions, so that importing it does not start the runtime.
 """
 
 import os
 import sys
 
-__all__ = ["DEFAULT_THREADS", "ENV_VAR", "apply_thread_policy", "default_cpu_threads", "passive_wait_env",
+__all__ = ["DEFAULT_THREADS", "ENV_VAR", "HUGE_PAGES", "apply_thread_policy", "default_cpu_threads", "passive_wait_env",
            "prefer_passive_wait", "set_cpu_threads", "thread_state"]
 
 DEFAULT_THREADS = 1
@@ -28,6 +34,8 @@ DEFAULT_THREADS = 1
 ENV_VAR = "BISHTORCH_THREADS"
 PASSIVE_WAIT = {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0"}
 """OpenMP settings that make idle workers sleep instead of spinning (libgomp / Intel OpenMP)."""
+HUGE_PAGES = {"THP_MEM_ALLOC_ENABLE": "1"}
+"""torch's CPU allocator: large tensors on transparent huge pages (``madvise``), far fewer page faults."""
 
 
 def set_cpu_threads(n: int) -> None:
@@ -67,11 +75,11 @@ def apply_thread_policy(n: int | None = None) -> int:
 
 
 def prefer_passive_wait() -> bool:
-    """Set :data:`PASSIVE_WAIT` in this process's environment (keeping values already set) if torch is not
-    imported yet; returns whether it could."""
+    """Set :data:`PASSIVE_WAIT` and :data:`HUGE_PAGES` in this process's environment (keeping values already
+    set) if torch is not imported yet; returns whether it could."""
     if "torch" in sys.modules:
         return False
-    for k, v in PASSIVE_WAIT.items():
+    for k, v in {**PASSIVE_WAIT, **HUGE_PAGES}.items():
         os.environ.setdefault(k, v)
     return True
 
@@ -88,7 +96,7 @@ def thread_state() -> dict:
     import torch
 
     state = {"torch_threads": torch.get_num_threads(), "torch_interop_threads": torch.get_num_interop_threads(),
-             **{k: os.environ.get(k) for k in (*PASSIVE_WAIT, "OMP_NUM_THREADS", ENV_VAR)}}
+             **{k: os.environ.get(k) for k in (*PASSIVE_WAIT, *HUGE_PAGES, "OMP_NUM_THREADS", ENV_VAR)}}
     try:
         import numba
 

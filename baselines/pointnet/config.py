@@ -121,7 +121,7 @@ TRAJECTORY_NEUTRAL = RESULT_NEUTRAL | {"epochs", "patience", "eval_points"}
 #: Pre-training settings that only say where the same clouds are read from (a packed copy of them).
 TRANSFER_NEUTRAL = frozenset({"packed"})
 #: Architecture settings that change speed only (``layout``: both layouts share parameters and results).
-_MODEL_NEUTRAL = frozenset({"layout"})
+_MODEL_NEUTRAL = frozenset({"layout", "fused"})
 
 
 def settings_key(cfg: "TrainCfg", model_cfg: PointNetCfg, skip: frozenset = RESULT_NEUTRAL) -> dict:

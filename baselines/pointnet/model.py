@@ -38,6 +38,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from baselines.pointnet.fused import bn_relu_pool, fusable
+
 __all__ = [
     "PointNetCfg",
     "PointNetOutput",
@@ -66,6 +68,8 @@ class PointNetCfg:
         one_hot: feed the one-hot object category to the segmentation head (TF: yes).
         layout: ``"channels_last"`` (fast: matrix products on ``[B, N, C]``, split segmentation input) or
             ``"channels_first"`` (its twin: ``[B, C, N]`` as the TF graph). Changes speed, not results.
+        fused: channels last on the CPU, run each shared layer's BatchNorm + ReLU (+ max over the points) as
+            one numba kernel (:mod:`baselines.pointnet.fused`). Changes speed, not results.
     """
 
     variant: Literal["faithful", "port"] = "faithful"
@@ -78,6 +82,7 @@ class PointNetCfg:
     width: float = 1.0
     one_hot: bool = True
     layout: Literal["channels_last", "channels_first"] = "channels_last"
+    fused: bool = True
 
 
 class PointNetOutput(NamedTuple):
@@ -152,9 +157,21 @@ class _ConvBNReLU(nn.Sequential):
         cl = cfg.layout == "channels_last"
         super().__init__(_PointLinear(cin, cout, cl), _bn(cout, cfg), nn.ReLU(inplace=True))
         self.channels_last = cl
+        self.fused = cl and cfg.fused
 
     def forward(self, x: Tensor) -> Tensor:
-        return _bn_relu(self[1], self[2], self[0](x), self.channels_last)
+        return self.forward_pool(x, dense=True, pool=False)[0]
+
+    def forward_pool(self, x: Tensor, dense: bool, pool: bool) -> tuple[Tensor | None, Tensor | None]:
+        """The layer's output (if ``dense``) and its max over the points ``[B, Cout]`` (if ``pool``)."""
+        lin, bn = self[0], self[1]
+        if self.fused and fusable(x, bn):
+            b, n, cin = x.shape
+            y = torch.mm(x.reshape(b * n, cin), lin.weight.t())  # the bias is folded into the BatchNorm
+            out, pooled = bn_relu_pool(y, lin.bias, bn, n, dense, pool)
+            return (out.view(b, n, -1) if dense else None), pooled
+        out = _bn_relu(bn, self[2], lin(x), self.channels_last)
+        return out, (_max_pool(out, 1 if self.channels_last else 2) if pool else None)
 
     def forward_split(self, per_cloud: Tensor, per_point: list[Tensor]) -> Tensor:
         """The layer on ``cat([per_cloud broadcast over points, *per_point], channels)`` without building it.
@@ -173,6 +190,9 @@ class _ConvBNReLU(nn.Sequential):
         for f, wi in zip(per_point[1:], w[2:], strict=True):
             y = y + F.linear(f, wi)
         y = y + F.linear(per_cloud, w[0], lin.bias)[:, None, :]
+        if self.fused and fusable(y, self[1]):
+            b, n, c = y.shape
+            return bn_relu_pool(y.reshape(b * n, c), None, self[1], n)[0].view(b, n, c)
         return _bn_relu(self[1], self[2], y, True)
 
 
@@ -216,7 +236,7 @@ class TNet(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Per-point features -> transform ``[B, K, K]``."""
-        g = _max_pool(self.mlp(x), self.point_dim)  # [B, 1024]
+        g = self.mlp[-1].forward_pool(self.mlp[:-1](x), dense=False, pool=True)[1]  # [B, 1024]
         t = self.out(self.fc(g))  # [B, K*K]
         if not self.faithful:
             t = t + self.eye.to(t.dtype)
@@ -300,9 +320,9 @@ class _Encoder(nn.Module):
         self.global_channels = a[-1]
         self.channels_last = cfg.layout == "channels_last"
 
-    def forward(self, points: Tensor) -> tuple[Tensor, list[Tensor], Tensor | None]:
+    def forward(self, points: Tensor, local: bool = True) -> tuple[Tensor, list[Tensor], Tensor | None]:
         """``[B, N, 3]`` -> (global ``[B, G]``, local features (pre-transform; ``[B, N, C_i]`` channels last, else
-        ``[B, C_i, N]``), transform)."""
+        ``[B, C_i, N]``; with ``local=False`` the last layer's are not returned), transform)."""
         cl = self.channels_last
         x = points if cl else points.transpose(1, 2)
         if self.input_tnet is not None:
@@ -315,10 +335,13 @@ class _Encoder(nn.Module):
         if self.feature_tnet is not None:
             ft = self.feature_tnet(x)
             x = _apply(x, ft, cl)
-        for layer in self.after:
+        for layer in self.after[:-1]:
             x = layer(x)
             feats.append(x)
-        return _max_pool(x, 1 if cl else 2), feats, ft
+        x, g = self.after[-1].forward_pool(x, dense=local, pool=True)
+        if local:
+            feats.append(x)
+        return g, feats, ft
 
 
 class PointNetCls(nn.Module):
@@ -364,7 +387,7 @@ class PointNetCls(nn.Module):
 
     def forward(self, points: Tensor, category: Tensor | None = None) -> PointNetOutput:
         """Args: points ``[B, N, 3]``; category is ignored (same signature as :class:`PointNetSeg`)."""
-        g, _, ft = self.encoder(points)
+        g, _, ft = self.encoder(points, local=False)
         logits = self.head(g)
         return PointNetOutput(logits, logits, ft)
 

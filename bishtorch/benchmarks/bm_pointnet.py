@@ -1,11 +1,14 @@
 """PointNet training throughput (samples/s): one Adam step (forward + backward + update), TF widths.
 
 Batch 32 × 2,048 points, classification and part segmentation, on CPU (and CUDA when available, with and
-without float16 autocast). Three models are timed in the same run, their steps interleaved (so that a change
-in the machine's load hits all of them alike): ``fast`` (``layout="channels_last"``, the default), ``twin``
-(``layout="channels_first"``, its ``[B, C, N]`` twin) and ``before``, the model file of an earlier commit
-(``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read with ``git show``.
-Medians over repeats; the speed-up is ``before`` / ``fast`` step time. From the throughput it estimates the
+without float16 autocast). Four models are timed in the same run, their steps interleaved (so that a change
+in the machine's load hits all of them alike): ``fast`` (the default: ``layout="channels_last"`` with the fused
+BatchNorm + ReLU + max kernels of :mod:`baselines.pointnet.fused` on the CPU), ``unfused`` (channels last,
+``fused=False``), ``twin`` (``layout="channels_first"``, the ``[B, C, N]`` twin) and ``before``, the model file
+of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read
+with ``git show``. Medians over repeats; the speed-up is ``before`` / ``fast`` step time. The process's
+allocator and thread settings are recorded (``env``): run through ``bishtorch bench pointnet`` they are the
+CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages), the same for every model. From the throughput it estimates the
 wall time of the paper's Table III PointNet protocol (10 repetitions × 4 folds × 500 epochs, ~214 training
 clouds per fold on the 15-category PSB, 10 % held out for validation) — an estimate, not a measurement.
 
@@ -25,6 +28,7 @@ import torch
 import baselines.pointnet.model as pointnet_model
 from bishtorch.benchmarks.common import write_result
 from bishtorch.device import synchronize
+from bishtorch.threads import thread_state
 from bishtorch.paths import REPO_ROOT
 
 #: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
@@ -69,6 +73,7 @@ def make_step(
     categories: int = 15,
     parts: int = 60,
     layout: str = "channels_last",
+    fused: bool = True,
     module=None,
 ):
     """A closure running one training step on fixed random inputs (built here so inputs cannot drift).
@@ -76,7 +81,7 @@ def make_step(
     ``module``: a model module of another commit (:func:`model_at`), whose default settings are used."""
     g = torch.Generator().manual_seed(0)
     mod = module or pointnet_model
-    cfg = mod.PointNetCfg() if module is not None else mod.PointNetCfg(layout=layout)
+    cfg = mod.PointNetCfg() if module is not None else mod.PointNetCfg(layout=layout, fused=fused)
     net = mod.build_model(task, cfg, categories, parts).to(device).train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     x = torch.rand(batch, points, 3, generator=g).to(device)
@@ -148,13 +153,14 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
                "load_avg_start": [round(x, 2) for x in os.getloadavg()],
-               "before": before if old is not None else None, "runs": {}}
+               "before": before if old is not None else None, "env": thread_state(), "runs": {}}
     for dev in devices:
         for amp in [False, True] if torch.device(dev).type == "cuda" else [False]:
             tag = f"{dev}{'-amp' if amp else ''}"
             sps = {}
             for task in ("cls", "seg"):
                 fns = {"fast": make_step(task, dev, points=points, amp=amp),
+                       "unfused": make_step(task, dev, points=points, amp=amp, fused=False),
                        "twin": make_step(task, dev, points=points, amp=amp, layout="channels_first")}
                 if old is not None:
                     fns["before"] = make_step(task, dev, points=points, amp=amp, module=old)
@@ -166,6 +172,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
                     "median_step_s": med,
                     "speedup_vs_before": med["before"] / med["fast"] if "before" in med else None,
                     "speedup_vs_twin": med["twin"] / med["fast"],
+                    "speedup_vs_unfused": med["unfused"] / med["fast"],
                     "times_s": times,
                     "threads": torch.get_num_threads(),
                 }
