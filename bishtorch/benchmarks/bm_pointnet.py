@@ -8,9 +8,10 @@ BatchNorm + ReLU + max kernels of :mod:`baselines.pointnet.fused` on the CPU), `
 of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read
 with ``git show``. Medians over repeats; the speed-up is ``before`` / ``fast`` step time. The process's
 allocator and thread settings are recorded (``env``): run through ``bishtorch bench pointnet`` they are the
-CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages), the same for every model. From the throughput it estimates the
-wall time of the paper's Table III PointNet protocol (10 repetitions × 4 folds × 500 epochs, ~214 training
-clouds per fold on the 15-category PSB, 10 % held out for validation) — an estimate, not a measurement.
+CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages), the same for every model.
+From the throughput it estimates the wall time of the paper's Table III PointNet protocol (10 repetitions ×
+4 folds × 500 epochs, ~214 training clouds per fold on the 15-category PSB, 10 % held out for validation) — an
+estimate, not a measurement.
 
 Run: ``python -m bishtorch.benchmarks.bm_pointnet`` (writes ``experiments/benchmarks/pointnet.json``).
 """
@@ -28,8 +29,8 @@ import torch
 import baselines.pointnet.model as pointnet_model
 from bishtorch.benchmarks.common import write_result
 from bishtorch.device import synchronize
-from bishtorch.threads import thread_state
 from bishtorch.paths import REPO_ROOT
+from bishtorch.threads import thread_state
 
 #: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
 BEFORE = "eae88ee"
