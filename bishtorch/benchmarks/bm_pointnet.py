@@ -8,7 +8,8 @@ BatchNorm + ReLU + max kernels of :mod:`baselines.pointnet.fused` on the CPU), `
 of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read
 with ``git show``. Medians over repeats; the speed-up is ``before`` / ``fast`` step time. The process's
 allocator and thread settings are recorded (``env``): run through ``bishtorch bench pointnet`` they are the
-CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages), the same for every model.
+CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages, freed memory kept for reuse as
+``bishtorch train`` does), the same for every model.
 From the throughput it estimates the wall time of the paper's Table III PointNet protocol (10 repetitions ×
 4 folds × 500 epochs, ~214 training clouds per fold on the 15-category PSB, 10 % held out for validation) — an
 estimate, not a measurement.
@@ -30,7 +31,7 @@ import baselines.pointnet.model as pointnet_model
 from bishtorch.benchmarks.common import write_result
 from bishtorch.device import synchronize
 from bishtorch.paths import REPO_ROOT
-from bishtorch.threads import thread_state
+from bishtorch.threads import reuse_freed_memory, thread_state
 
 #: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
 BEFORE = "eae88ee"
@@ -150,6 +151,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
     """
     if threads is not None:
         torch.set_num_threads(threads)
+    reuse_freed_memory()  # as bishtorch train does
     old = model_at(before) if before else None
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
