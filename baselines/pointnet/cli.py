@@ -300,10 +300,25 @@ def _train_folds_in_parallel(cfg: TrainRunCfg, dataset, tasks: list[str], pre_na
     _in_workers(_fit_job, jobs, cfg.workers, "folds", cfg.trainer.progress)
 
 
+def _fold_commit(entry: dict, fold_file: Path, code: tuple) -> tuple:
+    """The commit (and dirty flag) of the code that computed a fold: recorded in its metrics, else (folds of
+    older runs) the one its fold file already names, else ``code`` (this run's)."""
+    if "commit" in entry:
+        return entry["commit"], entry.get("dirty_worktree")
+    if fold_file.is_file():
+        try:
+            old = read_json(fold_file)
+            return old["commit"], old.get("dirty_worktree")
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    return code
+
+
 def run(cfg: TrainRunCfg) -> dict:
     """Run every repetition and fold (skipping finished folds); returns the results written to
     ``results.json``. With ``cfg.workers > 1`` the (fold, task) trainings run concurrently in worker processes
     first (CPU cores, or one GPU shared by several trainings)."""
+    code = git_commit()  # the code this process runs (the checkout may move on while it trains)
     distributed = dist.is_available() and dist.is_initialized()
     rank = dist.get_rank() if distributed else 0
     if distributed and cfg.workers > 1:
@@ -381,13 +396,15 @@ def run(cfg: TrainRunCfg) -> dict:
                     "device": device,
                     "test_s": seconds,
                 }
+                entry["commit"], entry["dirty_worktree"] = code  # the code that trained and tested it
                 if rank == 0:
                     _save_predictions(fdir / "predictions.npz", cls_p, seg_p)
                     _write_json(mfile, entry)
             device = device or entry.get("device")
             if rank == 0:
-                commit, dirty = git_commit()
-                write_json(out / "folds" / f"r{r:02d}_f{k}.json", {
+                ffile = out / "folds" / f"r{r:02d}_f{k}.json"
+                commit, dirty = _fold_commit(entry, ffile, code)
+                write_json(ffile, {
                     "rep": r, "seed": fold_seed, "fold": k, "commit": commit, "dirty_worktree": dirty,
                     "test": [dataset.names[i] for i in np.asarray(fold.test)],
                     "clouds": _cloud_records(dataset, space, fold.test, cls_p, seg_p, entry.get("test_s", {})),
