@@ -1,15 +1,22 @@
 """PointNet training throughput (samples/s): one Adam step (forward + backward + update), TF widths.
 
 Batch 32 × 2,048 points, classification and part segmentation, on CPU (and CUDA when available, with and
-without float16 autocast). Four models are timed in the same run, their steps interleaved (so that a change
-in the machine's load hits all of them alike): ``fast`` (the default: ``layout="channels_last"`` with the fused
-BatchNorm + ReLU + max kernels of :mod:`baselines.pointnet.fused` on the CPU), ``unfused`` (channels last,
-``fused=False``), ``twin`` (``layout="channels_first"``, the ``[B, C, N]`` twin) and ``before``, the model file
-of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d`` model before the layouts) read
-with ``git show``. Medians over repeats; the speed-up is ``before`` / ``fast`` step time. The process's
-allocator and thread settings are recorded (``env``): run through ``bishtorch bench pointnet`` they are the
-CLI's (``bishtorch.threads``: one thread, torch's large tensors on huge pages, freed memory kept for reuse as
-``bishtorch train`` does), the same for every model.
+without float16 autocast). Five steps are timed in the same run, interleaved (so that a change in the machine's
+load hits all of them alike):
+
+- ``fast``: the default model (``layout="channels_last"``, with the fused BatchNorm + ReLU + max kernels of
+  :mod:`baselines.pointnet.fused` on the CPU);
+- ``unfused``: channels last, ``fused=False``;
+- ``twin``: ``layout="channels_first"``, the ``[B, C, N]`` twin;
+- ``before``: the model file of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d``
+  model before the layouts), read with ``git show``;
+- ``before_stock``: the same earlier model in a process of its own with the runtime as it was then
+  (:func:`stock_process_step`: the allocator's defaults).
+
+The first four run in this process, with its runtime settings (recorded as ``env``; run through ``bishtorch
+bench pointnet`` they are the CLI's, :mod:`bishtorch.threads`: one thread, torch's large tensors on huge pages,
+freed memory kept for reuse as ``bishtorch train`` does). Medians over repeats: ``before`` / ``fast`` is the
+speed-up of the code alone, ``before_stock`` / ``fast`` that of code and runtime together.
 From the throughput it estimates the wall time of the paper's Table III PointNet protocol (10 repetitions ×
 4 folds × 500 epochs, ~214 training clouds per fold on the 15-category PSB, 10 % held out for validation) — an
 estimate, not a measurement.
@@ -31,7 +38,7 @@ import baselines.pointnet.model as pointnet_model
 from bishtorch.benchmarks.common import write_result
 from bishtorch.device import synchronize
 from bishtorch.paths import REPO_ROOT
-from bishtorch.threads import reuse_freed_memory, thread_state
+from bishtorch.threads import HUGE_PAGES, reuse_freed_memory, thread_state
 
 #: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
 BEFORE = "eae88ee"
@@ -123,6 +130,43 @@ def table3_estimate(samples_per_s: dict) -> dict:
     }
 
 
+def _stock_worker(conn, task: str, device: str, points: int, amp: bool, rev: str, threads: int | None) -> None:
+    """Child process of :func:`stock_process_step`: build ``rev``'s model, run a step per request."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    step = make_step(task, device, points=points, amp=amp, module=model_at(rev))
+    while conn.recv():
+        step()
+        synchronize(device)
+        conn.send(True)
+
+
+def stock_process_step(task: str, device: str, points: int, amp: bool, rev: str, threads: int | None):
+    """A step closure of ``rev``'s model run in a process of its own with the runtime as it was at ``rev``: the
+    allocator's defaults (no huge pages, freed memory returned to the system). Call ``.close()`` when done."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    saved = {k: os.environ.pop(k) for k in HUGE_PAGES if k in os.environ}
+    try:
+        parent, child = ctx.Pipe()
+        proc = ctx.Process(target=_stock_worker, args=(child, task, device, points, amp, rev, threads), daemon=True)
+        proc.start()
+    finally:
+        os.environ.update(saved)
+
+    def step():
+        parent.send(True)
+        parent.recv()
+
+    def close():
+        parent.send(False)
+        proc.join(timeout=60)
+
+    step.close = close
+    return step
+
+
 def interleaved(fns: dict, device, repeats: int) -> dict:
     """Time each closure ``repeats`` times, round-robin after one warm-up each; seconds per name."""
     for f in fns.values():
@@ -167,13 +211,17 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
                        "twin": make_step(task, dev, points=points, amp=amp, layout="channels_first")}
                 if old is not None:
                     fns["before"] = make_step(task, dev, points=points, amp=amp, module=old)
+                    fns["before_stock"] = stock_process_step(task, dev, points, amp, before, threads)
                 times = interleaved(fns, dev, repeats)
+                if "before_stock" in fns:
+                    fns["before_stock"].close()
                 med = {k: statistics.median(v) for k, v in times.items()}
                 sps[task] = 32 / med["fast"]
                 payload["runs"][f"{tag}/{task}"] = {
                     "samples_per_s": {k: 32 / m for k, m in med.items()},
                     "median_step_s": med,
                     "speedup_vs_before": med["before"] / med["fast"] if "before" in med else None,
+                    "speedup_vs_before_stock": med["before_stock"] / med["fast"] if "before" in med else None,
                     "speedup_vs_twin": med["twin"] / med["fast"],
                     "speedup_vs_unfused": med["unfused"] / med["fast"],
                     "times_s": times,
