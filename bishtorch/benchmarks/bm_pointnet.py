@@ -182,8 +182,11 @@ def interleaved(fns: dict, device, repeats: int) -> dict:
     return times
 
 
+MODELS = ("fast", "unfused", "twin", "before", "before_stock")
+
+
 def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, before: str | None = BEFORE,
-        points: int = 2048) -> dict:
+        points: int = 2048, models: tuple = MODELS) -> dict:
     """Measure and write ``pointnet.json``; returns the payload.
 
     Args:
@@ -192,6 +195,8 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
         threads: ``torch.set_num_threads`` for the CPU runs (``None``: torch's default).
         before: commit whose model is timed as ``before`` (``None``: skip it).
         points: points per cloud (the paper's 2,048).
+        models: which of :data:`MODELS` to time (``fast`` always; fewer hold less memory: with freed memory
+            kept, each model in this process keeps its own peak, ~5 GB for segmentation at 2,048 points).
     """
     if threads is not None:
         torch.set_num_threads(threads)
@@ -206,11 +211,14 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
             tag = f"{dev}{'-amp' if amp else ''}"
             sps = {}
             for task in ("cls", "seg"):
-                fns = {"fast": make_step(task, dev, points=points, amp=amp),
-                       "unfused": make_step(task, dev, points=points, amp=amp, fused=False),
-                       "twin": make_step(task, dev, points=points, amp=amp, layout="channels_first")}
-                if old is not None:
+                fns = {"fast": make_step(task, dev, points=points, amp=amp)}
+                if "unfused" in models:
+                    fns["unfused"] = make_step(task, dev, points=points, amp=amp, fused=False)
+                if "twin" in models:
+                    fns["twin"] = make_step(task, dev, points=points, amp=amp, layout="channels_first")
+                if old is not None and "before" in models:
                     fns["before"] = make_step(task, dev, points=points, amp=amp, module=old)
+                if old is not None and "before_stock" in models:
                     fns["before_stock"] = stock_process_step(task, dev, points, amp, before, threads)
                 times = interleaved(fns, dev, repeats)
                 if "before_stock" in fns:
@@ -220,10 +228,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
                 payload["runs"][f"{tag}/{task}"] = {
                     "samples_per_s": {k: 32 / m for k, m in med.items()},
                     "median_step_s": med,
-                    "speedup_vs_before": med["before"] / med["fast"] if "before" in med else None,
-                    "speedup_vs_before_stock": med["before_stock"] / med["fast"] if "before" in med else None,
-                    "speedup_vs_twin": med["twin"] / med["fast"],
-                    "speedup_vs_unfused": med["unfused"] / med["fast"],
+                    **{f"speedup_vs_{k}": med[k] / med["fast"] for k in med if k != "fast"},
                     "times_s": times,
                     "threads": torch.get_num_threads(),
                 }
@@ -242,8 +247,14 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--before", default=BEFORE, help="commit whose model is timed as 'before' ('' to skip)")
     p.add_argument("--points", type=int, default=2048)
+    p.add_argument("--models", default=",".join(MODELS), help=f"comma-separated subset of {','.join(MODELS)}")
     a = p.parse_args(argv)
-    res = run(a.device, repeats=a.repeats, threads=a.threads, before=a.before or None, points=a.points)
+    models = tuple(m for m in a.models.split(",") if m)
+    unknown = sorted(set(models) - set(MODELS))
+    if unknown:
+        p.error(f"--models: unknown {unknown}; choose from {', '.join(MODELS)}")
+    res = run(a.device, repeats=a.repeats, threads=a.threads, before=a.before or None, points=a.points,
+              models=models)
     print(json.dumps({k: {kk: vv for kk, vv in v.items() if kk != "times_s"} for k, v in res["runs"].items()},
                      indent=1))
     return 0
