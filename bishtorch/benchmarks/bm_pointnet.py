@@ -1,22 +1,22 @@
 """PointNet training throughput (samples/s): one Adam step (forward + backward + update), TF widths.
 
 Batch 32 × 2,048 points, classification and part segmentation, on CPU (and CUDA when available, with and
-without float16 autocast). Five steps are timed in the same run, interleaved (so that a change in the machine's
-load hits all of them alike):
+without float16 autocast). Each variant (:data:`VARIANTS`) runs in a process of its own (its memory, and the
+runtime settings that act at process start), and their steps are timed from here, interleaved, so that a change
+in the machine's load hits all of them alike:
 
 - ``fast``: the default model (``layout="channels_last"``, with the fused BatchNorm + ReLU + max kernels of
   :mod:`baselines.pointnet.fused` on the CPU);
-- ``unfused``: channels last, ``fused=False``;
-- ``twin``: ``layout="channels_first"``, the ``[B, C, N]`` twin;
+- ``unfused``: channels last, ``fused=False``; ``twin``: ``layout="channels_first"``, the ``[B, C, N]`` twin;
 - ``before``: the model file of an earlier commit (``--before REV``, default ``eae88ee``: the ``nn.Conv1d``
   model before the layouts), read with ``git show``;
-- ``before_stock``: the same earlier model in a process of its own with the runtime as it was then
-  (:func:`stock_process_step`: the allocator's defaults).
+- ``before_stock``: the same earlier model with the runtime as it was then (the allocator's defaults).
 
-The first four run in this process, with its runtime settings (recorded as ``env``; run through ``bishtorch
-bench pointnet`` they are the CLI's, :mod:`bishtorch.threads`: one thread, torch's large tensors on huge pages,
-freed memory kept for reuse as ``bishtorch train`` does). Medians over repeats: ``before`` / ``fast`` is the
-speed-up of the code alone, ``before_stock`` / ``fast`` that of code and runtime together.
+All but ``before_stock`` run with the project's runtime, as ``bishtorch train`` (:mod:`bishtorch.threads`:
+torch's large tensors on huge pages, freed memory kept for reuse); each child's settings are recorded (``env``).
+Medians over repeats: ``before`` / ``fast`` is the speed-up of the code alone, ``before_stock`` / ``fast`` that
+of code and runtime together. Default variants: ``fast``, ``before``, ``before_stock`` (``--models``: each
+holds up to ~5 GB at 2,048 points).
 From the throughput it estimates the wall time of the paper's Table III PointNet protocol (10 repetitions ×
 4 folds × 500 epochs, ~214 training clouds per fold on the 15-category PSB, 10 % held out for validation) — an
 estimate, not a measurement.
@@ -130,29 +130,52 @@ def table3_estimate(samples_per_s: dict) -> dict:
     }
 
 
-def _stock_worker(conn, task: str, device: str, points: int, amp: bool, rev: str, threads: int | None) -> None:
-    """Child process of :func:`stock_process_step`: build ``rev``'s model, run a step per request."""
+#: the timed variants: model settings, the commit of the model file (``None``: this one) and the runtime
+#: (``"project"``: huge pages and freed memory kept, as ``bishtorch train``; ``"stock"``: the allocator's defaults)
+VARIANTS = {
+    "fast": {"fused": True, "layout": "channels_last", "rev": None, "runtime": "project"},
+    "unfused": {"fused": False, "layout": "channels_last", "rev": None, "runtime": "project"},
+    "twin": {"fused": False, "layout": "channels_first", "rev": None, "runtime": "project"},
+    "before": {"rev": BEFORE, "runtime": "project"},
+    "before_stock": {"rev": BEFORE, "runtime": "stock"},
+}
+MODELS = tuple(VARIANTS)
+DEFAULT_MODELS = ("fast", "before", "before_stock")
+
+
+def _worker(conn, task: str, device: str, points: int, amp: bool, variant: dict, threads: int | None) -> None:
+    """Child process of :func:`process_step`: build the variant's model, run a step per request."""
     if threads is not None:
         torch.set_num_threads(threads)
-    step = make_step(task, device, points=points, amp=amp, module=model_at(rev))
+    if variant["runtime"] == "project":
+        reuse_freed_memory()
+    if variant["rev"] is not None:
+        step = make_step(task, device, points=points, amp=amp, module=model_at(variant["rev"]))
+    else:
+        step = make_step(task, device, points=points, amp=amp, layout=variant["layout"], fused=variant["fused"])
+    conn.send(thread_state())
     while conn.recv():
         step()
         synchronize(device)
         conn.send(True)
 
 
-def stock_process_step(task: str, device: str, points: int, amp: bool, rev: str, threads: int | None):
-    """A step closure of ``rev``'s model run in a process of its own with the runtime as it was at ``rev``: the
-    allocator's defaults (no huge pages, freed memory returned to the system). Call ``.close()`` when done."""
+def process_step(task: str, device: str, points: int, amp: bool, variant: dict, threads: int | None):
+    """A step closure of a variant run in a process of its own (each keeps its own memory, and the runtime
+    settings that act at process start can differ). ``.env`` holds the child's settings; call ``.close()``."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
     saved = {k: os.environ.pop(k) for k in HUGE_PAGES if k in os.environ}
+    if variant["runtime"] == "project":
+        os.environ.update(HUGE_PAGES)
     try:
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_stock_worker, args=(child, task, device, points, amp, rev, threads), daemon=True)
+        proc = ctx.Process(target=_worker, args=(child, task, device, points, amp, variant, threads), daemon=True)
         proc.start()
     finally:
+        for k in HUGE_PAGES:
+            os.environ.pop(k, None)
         os.environ.update(saved)
 
     def step():
@@ -163,6 +186,7 @@ def stock_process_step(task: str, device: str, points: int, amp: bool, rev: str,
         parent.send(False)
         proc.join(timeout=60)
 
+    step.env = parent.recv()
     step.close = close
     return step
 
@@ -182,11 +206,8 @@ def interleaved(fns: dict, device, repeats: int) -> dict:
     return times
 
 
-MODELS = ("fast", "unfused", "twin", "before", "before_stock")
-
-
 def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, before: str | None = BEFORE,
-        points: int = 2048, models: tuple = MODELS) -> dict:
+        points: int = 2048, models: tuple = DEFAULT_MODELS) -> dict:
     """Measure and write ``pointnet.json``; returns the payload.
 
     Args:
@@ -195,34 +216,27 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
         threads: ``torch.set_num_threads`` for the CPU runs (``None``: torch's default).
         before: commit whose model is timed as ``before`` (``None``: skip it).
         points: points per cloud (the paper's 2,048).
-        models: which of :data:`MODELS` to time (``fast`` always; fewer hold less memory: with freed memory
-            kept, each model in this process keeps its own peak, ~5 GB for segmentation at 2,048 points).
+        models: which of :data:`MODELS` to time (``fast`` always). Each runs in a process of its own that keeps
+            its peak memory (~5 GB for segmentation at 2,048 points with freed memory kept, 3.7 GB without).
     """
     if threads is not None:
         torch.set_num_threads(threads)
-    reuse_freed_memory()  # as bishtorch train does
-    old = model_at(before) if before else None
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
+    models = ("fast", *[m for m in models if m != "fast" and (before or VARIANTS[m]["rev"] is None)])
+    variants = {m: {**VARIANTS[m], "rev": before} if VARIANTS[m]["rev"] else VARIANTS[m] for m in models}
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
-               "load_avg_start": [round(x, 2) for x in os.getloadavg()],
-               "before": before if old is not None else None, "env": thread_state(), "runs": {}}
+               "load_avg_start": [round(x, 2) for x in os.getloadavg()], "before": before,
+               "variants": variants, "env": {}, "runs": {}}
     for dev in devices:
         for amp in [False, True] if torch.device(dev).type == "cuda" else [False]:
             tag = f"{dev}{'-amp' if amp else ''}"
             sps = {}
             for task in ("cls", "seg"):
-                fns = {"fast": make_step(task, dev, points=points, amp=amp)}
-                if "unfused" in models:
-                    fns["unfused"] = make_step(task, dev, points=points, amp=amp, fused=False)
-                if "twin" in models:
-                    fns["twin"] = make_step(task, dev, points=points, amp=amp, layout="channels_first")
-                if old is not None and "before" in models:
-                    fns["before"] = make_step(task, dev, points=points, amp=amp, module=old)
-                if old is not None and "before_stock" in models:
-                    fns["before_stock"] = stock_process_step(task, dev, points, amp, before, threads)
+                fns = {m: process_step(task, dev, points, amp, v, threads) for m, v in variants.items()}
+                payload["env"] = {m: f.env for m, f in fns.items()}
                 times = interleaved(fns, dev, repeats)
-                if "before_stock" in fns:
-                    fns["before_stock"].close()
+                for f in fns.values():
+                    f.close()
                 med = {k: statistics.median(v) for k, v in times.items()}
                 sps[task] = 32 / med["fast"]
                 payload["runs"][f"{tag}/{task}"] = {
@@ -232,7 +246,6 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
                     "times_s": times,
                     "threads": torch.get_num_threads(),
                 }
-                del fns
             payload["runs"][f"{tag}/table3_estimate"] = table3_estimate(sps)
     write_result("pointnet", payload, device=devices[-1])
     return payload
@@ -247,7 +260,8 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--before", default=BEFORE, help="commit whose model is timed as 'before' ('' to skip)")
     p.add_argument("--points", type=int, default=2048)
-    p.add_argument("--models", default=",".join(MODELS), help=f"comma-separated subset of {','.join(MODELS)}")
+    p.add_argument("--models", default=",".join(DEFAULT_MODELS),
+                   help=f"comma-separated subset of {','.join(MODELS)}")
     a = p.parse_args(argv)
     models = tuple(m for m in a.models.split(",") if m)
     unknown = sorted(set(models) - set(MODELS))
