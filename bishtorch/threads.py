@@ -26,8 +26,9 @@ allocates and frees gigabytes of activations touches fresh memory again at every
 slow on this virtual machine (measured inside a PointNet segmentation step: the first write of a 512 MB
 activation 1.4 s, a second write of the same array 0.09 s). :func:`reuse_freed_memory` tells glibc to keep
 freed memory for reuse (``mallopt``: no ``mmap`` blocks, no trimming); a process then holds its peak memory
-until it exits, so only the long training and benchmark commands call it (``bishtorch train``, the PointNet
-benchmark). This module imports
+until it exits, and fragmentation adds to it (a segmentation step at batch 32 x 2,048 points: peak 3.7 GB
+without, 5.1 GB with; stable over steps), so only the long training and benchmark commands call it (``bishtorch
+train``, the PointNet benchmark's workers). This module imports
 torch only inside its functions, so that importing it does not start the runtime.
 """
 
