@@ -207,7 +207,7 @@ def interleaved(fns: dict, device, repeats: int) -> dict:
 
 
 def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, before: str | None = BEFORE,
-        points: int = 2048, models: tuple = DEFAULT_MODELS) -> dict:
+        points: int = 2048, models: tuple = DEFAULT_MODELS, name: str = "pointnet") -> dict:
     """Measure and write ``pointnet.json``; returns the payload.
 
     Args:
@@ -216,6 +216,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
         threads: ``torch.set_num_threads`` for the CPU runs (``None``: torch's default).
         before: commit whose model is timed as ``before`` (``None``: skip it).
         points: points per cloud (the paper's 2,048).
+        name: the result file's name.
         models: which of :data:`MODELS` to time (``fast`` always). Each runs in a process of its own that keeps
             its peak memory (~5 GB for segmentation at 2,048 points with freed memory kept, 3.7 GB without).
     """
@@ -247,7 +248,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
                     "threads": torch.get_num_threads(),
                 }
             payload["runs"][f"{tag}/table3_estimate"] = table3_estimate(sps)
-    write_result("pointnet", payload, device=devices[-1])
+    write_result(name, payload, device=devices[-1])
     return payload
 
 
@@ -260,6 +261,7 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--before", default=BEFORE, help="commit whose model is timed as 'before' ('' to skip)")
     p.add_argument("--points", type=int, default=2048)
+    p.add_argument("--name", default="pointnet", help="result file name (experiments/benchmarks/NAME.json)")
     p.add_argument("--models", default=",".join(DEFAULT_MODELS),
                    help=f"comma-separated subset of {','.join(MODELS)}")
     a = p.parse_args(argv)
@@ -268,7 +270,7 @@ def main(argv=None) -> int:
     if unknown:
         p.error(f"--models: unknown {unknown}; choose from {', '.join(MODELS)}")
     res = run(a.device, repeats=a.repeats, threads=a.threads, before=a.before or None, points=a.points,
-              models=models)
+              models=models, name=a.name)
     print(json.dumps({k: {kk: vv for kk, vv in v.items() if kk != "times_s"} for k, v in res["runs"].items()},
                      indent=1))
     return 0
