@@ -150,7 +150,10 @@ def _worker(conn, task: str, device: str, points: int, amp: bool, variant: dict,
     if variant["runtime"] == "project":
         reuse_freed_memory()
     if variant["rev"] is not None:
-        step = make_step(task, device, points=points, amp=amp, module=model_at(variant["rev"]))
+        module = model_at(variant["rev"])
+        if module is None:
+            raise RuntimeError(f"bm_pointnet: cannot read the model of commit {variant['rev']} (git show failed)")
+        step = make_step(task, device, points=points, amp=amp, module=module)
     else:
         step = make_step(task, device, points=points, amp=amp, layout=variant["layout"], fused=variant["fused"])
     conn.send(thread_state())
@@ -223,6 +226,8 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
     if threads is not None:
         torch.set_num_threads(threads)
     devices = [device] + (["cuda"] if device == "cpu" and torch.cuda.is_available() else [])
+    if before and model_at(before) is None:  # no git here (a copied tree): the earlier model cannot be read
+        before = None
     models = ("fast", *[m for m in models if m != "fast" and (before or VARIANTS[m]["rev"] is None)])
     variants = {m: {**VARIANTS[m], "rev": before} if VARIANTS[m]["rev"] else VARIANTS[m] for m in models}
     payload = {"batch": 32, "points": points, "what": "one Adam step: forward + backward + update",
