@@ -185,7 +185,7 @@ class _BNReLUPool(torch.autograd.Function):
             pooled = np.maximum(np.where(up, hi, lo) * scale + shift, 0).astype(dt)
             out = np.empty((0, yn.shape[1]), dt)
         ctx.save_for_backward(y)
-        ctx.numpy = (pidx, mean.astype(dt), inv.astype(dt), g.astype(dt), scale, shift)
+        ctx.arrays = (pidx, mean.astype(dt), inv.astype(dt), g.astype(dt), scale, shift)
         ctx.points, ctx.training, ctx.has_bias = points, bn.training, bias is not None
         ctx.set_materialize_grads(False)
         pooled_t = torch.from_numpy(pooled) if pool else y.new_empty(b_n, 0)
@@ -194,7 +194,7 @@ class _BNReLUPool(torch.autograd.Function):
     @staticmethod
     def backward(ctx, gout, gpool):
         (y,) = ctx.saved_tensors
-        pidx, mean, inv, g, scale, shift = ctx.numpy
+        pidx, mean, inv, g, scale, shift = ctx.arrays
         yn = y.detach().numpy()
         empty = np.empty((0, yn.shape[1]), yn.dtype)
         go = empty if gout is None else gout.contiguous().numpy()
