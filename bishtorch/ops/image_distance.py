@@ -3,7 +3,10 @@
 ``D(t, s) = cost_h(t, s) + cost_v(t, s)`` for every test image ``t`` and bank image ``s``. The slab
 costs are computed by the run-based method of :mod:`bishtorch.ops.hausdorff` (two range-maximum
 look-ups per run, bank tables prepared once, :func:`prepare_slabs`); ``method="dense"`` gives the
-same numbers by masked maxima over ``W`` (simpler, the GPU-friendly form of spec 10.2).
+same numbers by masked maxima over ``W`` (simpler, the GPU-friendly form of spec 10.2). The slab DP runs in
+torch (:func:`~bishtorch.ops.slab_dp.slab_dp` over full cost blocks, any device) or, for CPU tensors, in the
+numba kernels of :mod:`bishtorch.ops._image_distance_cpu` (the run costs, and a DP that reads the compact costs
+of the non-empty lines).
 
 Zero-slab images (see :mod:`bishtorch.ops.slab_dp`): in fidelity mode a test image with no slabs in a
 direction costs 0 there (released code); a bank image with no slabs in a direction (undefined in the
@@ -16,6 +19,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from bishtorch.ops._backend import to_numpy, use_numba
 from bishtorch.ops.hausdorff import (
     BIG,
     RowFeatures,
@@ -25,7 +29,7 @@ from bishtorch.ops.hausdorff import (
     row_features,
     run_queries,
 )
-from bishtorch.ops.slab_dp import slab_dp
+from bishtorch.ops.slab_dp import _check_mode, slab_dp
 from bishtorch.structures import Slabs, check_slabs
 
 
@@ -99,10 +103,27 @@ def _costs_dense(test: PreparedSlabs, bank: PreparedSlabs, max_bytes: int) -> Te
     return torch.cat(out, 0) if out else torch.zeros(0, Q, dtype=torch.int32, device=fa.fg.device)
 
 
+def _costs_runs_numba(test: PreparedSlabs, bank: PreparedSlabs) -> Tensor:
+    """:func:`_costs_runs` by the numba kernel (CPU)."""
+    from bishtorch.ops._image_distance_cpu import run_costs
+
+    out = torch.empty(test.table.shape[1], bank.table.shape[1], dtype=torch.int16)
+    run_costs(to_numpy(test.table), to_numpy(test.idx), to_numpy(test.row), to_numpy(bank.table),
+              to_numpy(bank.idx), to_numpy(bank.row), out.numpy())
+    return out.to(test.table.device)
+
+
+def _valid_costs(pt: PreparedSlabs, pb: PreparedSlabs, method: str, max_bytes: int, numba: bool = False) -> Tensor:
+    """``[Vt, Vb]`` int16 costs between the non-empty lines (``numba``: the CPU kernel of the run method)."""
+    if numba and method == "runs":
+        return _costs_runs_numba(pt, pb)
+    fn = {"runs": _costs_runs, "dense": _costs_dense}[method]
+    return fn(pt, pb, max_bytes).to(torch.int16)
+
+
 def _full_costs(pt: PreparedSlabs, pb: PreparedSlabs, method: str, max_bytes: int) -> Tensor:
     """``[T*Kt, M*Kd]`` int16 costs, :data:`BIG` where a slab is padding."""
-    fn = {"runs": _costs_runs, "dense": _costs_dense}[method]
-    d = fn(pt, pb, max_bytes).to(torch.int16)  # [Vt, Vb]
+    d = _valid_costs(pt, pb, method, max_bytes)  # [Vt, Vb]
     nt, nb = pt.slabs.line.shape[:2].numel(), pb.slabs.line.shape[:2].numel()
     rows = torch.full((d.shape[0], nb), BIG, dtype=torch.int16, device=d.device)
     rows.index_copy_(1, pb.valid, d)
@@ -134,8 +155,31 @@ def _chunk_size(T: int, M: int, Kt: int, Kd: int, max_bytes: int) -> int:
     return max(1, min(M, max_bytes // max(1, per_image)))
 
 
+def _line_rows(p: PreparedSlabs) -> Tensor:
+    """``[N, K]`` int64 position of each slab's line among the non-empty lines ``p.valid``, ``-1`` if empty."""
+    N, K = p.slabs.start.shape
+    pos = torch.full((N * K,), -1, dtype=torch.int64, device=p.valid.device)
+    pos[p.valid] = torch.arange(p.valid.numel(), device=p.valid.device)
+    return pos.view(N, K)
+
+
+def _dp_costs(pt: PreparedSlabs, pb: PreparedSlabs, method: str, max_bytes: int, mode: str,
+              backend: str) -> Tensor:
+    """``[T, M]`` int64 slab DP costs of one direction (torch over full cost blocks, or the numba kernel)."""
+    if not use_numba(backend, pt.valid.device):
+        C = _full_costs(pt, pb, method, max_bytes).view(*pt.slabs.start.shape, *pb.slabs.start.shape)
+        return slab_dp(C.permute(0, 2, 1, 3), pt.slabs.n[:, None], pb.slabs.n[None, :], mode)
+    from bishtorch.ops._image_distance_cpu import slab_dp_lines
+
+    out = torch.empty(pt.slabs.n.shape[0], pb.slabs.n.shape[0], dtype=torch.int64)
+    slab_dp_lines(to_numpy(_valid_costs(pt, pb, method, max_bytes, True)), to_numpy(_line_rows(pt)),
+                  to_numpy(_line_rows(pb)), to_numpy(pt.slabs.n.long()), to_numpy(pb.slabs.n.long()),
+                  mode == "clean", out.numpy())
+    return out.to(pt.valid.device)
+
+
 def image_distance(test_h, test_v, bank_h, bank_v, mode: str = "fidelity", max_bytes: int = 2**31,
-                   method: str = "runs") -> ImageDistance:
+                   method: str = "runs", backend: str = "auto") -> ImageDistance:
     """BiSH distances between ``T`` test images and ``M`` bank images, both slab directions.
 
     Args:
@@ -146,10 +190,14 @@ def image_distance(test_h, test_v, bank_h, bank_v, mode: str = "fidelity", max_b
         mode: slab DP mode, ``"fidelity"`` or ``"clean"`` (:mod:`bishtorch.ops.slab_dp`).
         max_bytes: intermediate memory bound; the bank axis is processed in chunks.
         method: slab cost method, ``"runs"`` or ``"dense"`` (identical results).
+        backend: ``"torch"`` (any device), ``"numba"`` (the run costs and the slab DP in
+            :mod:`bishtorch.ops._image_distance_cpu`; inputs go through the CPU) or ``"auto"`` (numba for CPU
+            tensors when it is installed). Identical results.
 
     Returns:
         :class:`ImageDistance` with ``D, D_h, D_v`` int64 ``[T, M]``.
     """
+    _check_mode(mode)
     out = []
     for d, (test, bank) in zip("hv", ((test_h, bank_h), (test_v, bank_v)), strict=True):
         dims: dict = {}
@@ -160,8 +208,7 @@ def image_distance(test_h, test_v, bank_h, bank_v, mode: str = "fidelity", max_b
         step = _chunk_size(T, M, Kt, Kd, max_bytes)
         parts = []
         for lo in range(0, M, step):
-            part = _select(pb, lo, min(M, lo + step))
-            C = _full_costs(pt, part, method, max_bytes).view(T, Kt, -1, Kd).permute(0, 2, 1, 3)
-            parts.append(slab_dp(C, pt.slabs.n[:, None], part.slabs.n[None, :], mode))
+            part = pb if step >= M else _select(pb, lo, min(M, lo + step))
+            parts.append(_dp_costs(pt, part, method, max_bytes, mode, backend))
         out.append(torch.cat(parts, 1) if parts else torch.zeros(T, 0, dtype=torch.int64))
     return ImageDistance(out[0] + out[1], out[0], out[1])

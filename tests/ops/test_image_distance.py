@@ -89,6 +89,21 @@ class TestImageDistance:
         dense = image_distance(th, tv, bh, bv, method="dense", max_bytes=50_000)
         assert all((a == b).all() and (a == c).all() for a, b, c in zip(full, small, dense, strict=True))
 
+    @pytest.mark.parametrize("mode", ["fidelity", "clean"])
+    def test_numba_dp_equals_torch(self, mode):
+        """The numba kernels (run costs, slab DP) give the torch path's integers, with zero-slab images, slabs whose
+        line is empty (cost BIG) and chunks."""
+        pytest.importorskip("numba")
+        sil = np.concatenate([blob_batch(8, 64, 64, seed=11), rect(64, 64, (30, 34), (10, 50))[None]])
+        th, tv = hv(sil[[0, 1, 2, 8]], 10)
+        bh, bv = hv(sil[3:], 5)
+        th.line[0, 1], bh.line[2, 0] = False, False                # valid slabs with an empty line
+        for max_bytes in (2**31, 3000):
+            a = image_distance(th, tv, bh, bv, mode, max_bytes, backend="torch")
+            b = image_distance(th, tv, bh, bv, mode, max_bytes, backend="numba")
+            assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+        assert (b.D.numpy() == image_distance_naive(th, tv, bh, bv, mode)).all()
+
     def test_batch_equals_loop(self):
         sil = blob_batch(6, 64, 64, seed=6)
         D = distance(sil[:2], sil[2:]).D
