@@ -24,6 +24,7 @@ from bishtorch.ops.hausdorff import (
     BIG,
     RowFeatures,
     feature_distance,
+    num_levels,
     pairwise_directed_runs,
     range_max_table,
     row_features,
@@ -62,16 +63,43 @@ class PreparedSlabs(NamedTuple):
     row: Tensor
 
 
-def prepare_slabs(slabs: Slabs) -> PreparedSlabs:
-    """Precompute features, range-maximum tables and run look-ups of the lines of ``slabs [N, K]``."""
+def prepare_slabs(slabs: Slabs, backend: str = "auto") -> PreparedSlabs:
+    """Precompute features, range-maximum tables and run look-ups of the lines of ``slabs [N, K]``.
+
+    ``backend``: ``"torch"`` (any device), ``"numba"`` (:mod:`bishtorch.ops._image_distance_cpu`; inputs go
+    through the CPU) or ``"auto"`` (numba for CPU tensors when it is installed). The same tensors.
+    """
     if isinstance(slabs, PreparedSlabs):
         return slabs
     check_slabs("slabs", slabs)
     lines = slabs.line.reshape(-1, slabs.line.shape[-1])  # [N*K, W]
     valid = torch.nonzero(lines[:, 1:-1].any(1)).squeeze(1)
+    if use_numba(backend, lines.device):
+        return PreparedSlabs(slabs, valid, *_prepare_numba(lines[valid]))
     feats = row_features(lines[valid])  # [V, W]
     idx, row = run_queries(feats)
     return PreparedSlabs(slabs, valid, feats, range_max_table(feats), idx, row)
+
+
+def _prepare_numba(rows: Tensor) -> tuple[RowFeatures, Tensor, Tensor, Tensor]:
+    """``(feats, table, idx, row)`` of the non-empty lines ``rows [V, W]`` by the numba kernels."""
+    from bishtorch.ops._image_distance_cpu import line_features, run_counts, run_lookups
+
+    V, W = rows.shape
+    L = num_levels(W)
+    fg, bg = torch.empty(V, W, dtype=torch.bool), torch.empty(V, W, dtype=torch.bool)
+    dt_fg, dt_bg = torch.empty(V, W, dtype=torch.int16), torch.empty(V, W, dtype=torch.int16)
+    table = torch.empty(2, L, W, V, dtype=torch.int16)
+    line_features(to_numpy(rows.bool()), fg.numpy(), bg.numpy(), dt_fg.numpy(), dt_bg.numpy(), table.numpy())
+    counts = torch.empty(V, dtype=torch.int64)
+    run_counts(fg.numpy(), bg.numpy(), L, counts.numpy())
+    offsets = torch.cat([counts.new_zeros(1), counts.cumsum(0)])
+    idx, row = torch.empty(int(offsets[-1]), dtype=torch.int64), torch.empty(int(offsets[-1]), dtype=torch.int64)
+    run_lookups(fg.numpy(), bg.numpy(), L, offsets.numpy(), idx.numpy(), row.numpy())
+    feats = RowFeatures(fg, bg, dt_fg, dt_bg, counts == 0)                  # no runs = empty line
+    device = rows.device
+    return (RowFeatures(*(t.to(device) for t in feats)), table.view(2 * L * W, V).to(device), idx.to(device),
+            row.to(device))
 
 
 def _select(p: PreparedSlabs, lo: int, hi: int) -> PreparedSlabs:

@@ -189,7 +189,7 @@ class BishSegmenter:
             views: optional ``[V]`` or ``[B, V]`` bool mask of the views to use.
         """
         B, V = index.shape[:2]
-        valid = (index >= 0).flatten(2).any(-1)
+        valid = index.flatten(2).amax(-1) >= 0                    # (index >= 0).any(): 20x slower on CPU
         if views is not None:
             valid &= views.to(valid.device).bool().expand(B, V)
         return TestViews(index, valid, prepare_slabs(slabs_h), prepare_slabs(slabs_v))

@@ -65,6 +65,21 @@ class TestSlabCosts:
                         assert int(C[t, s, i, j]) == row_distance_naive(th.line[t, i], bh.line[s, j])
 
 
+def test_prepare_numba_equals_torch():
+    """The numba preparation: the torch path's features, tables and look-ups (runs of every length, border
+    columns, empty and padded lines)."""
+    pytest.importorskip("numba")
+    sil = np.concatenate([blob_batch(6, 64, 64, seed=12), rect(64, 64, (30, 34), (10, 50))[None]])
+    sil[0, :, :3] = True                                          # runs touching the border
+    sil[1, 20:40, ::3] = True                                     # 1-px runs
+    for slabs in hv(sil, 10):
+        slabs.line[2, 0] = False                                  # an empty line of a valid slab
+        a, b = prepare_slabs(slabs, "torch"), prepare_slabs(slabs, "numba")
+        for x, y in zip((a.valid, *a.feats, a.table, a.idx, a.row), (b.valid, *b.feats, b.table, b.idx, b.row),
+                        strict=True):
+            assert x.dtype == y.dtype and torch.equal(x, y)
+
+
 class TestImageDistance:
     def test_smoke(self, device):
         sil = torch.from_numpy(blob_batch(4, 64, 64)).to(device)
