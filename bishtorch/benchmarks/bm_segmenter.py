@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from bishtorch import paths
+from bishtorch import memory, paths
 from bishtorch.benchmarks.common import RESULTS_DIR, sync, write_result
 from bishtorch.data.dataset import DataCfg, ObjectDataset
 from bishtorch.data.surfels import SurfelCfg
@@ -129,6 +129,7 @@ def run(device: str = "cpu", n_test: int = 15, repeats: int = 3, source: str = "
         "workload": f"{what} ({bank.labels.shape[0]} images, {len(bank.categories)} categories), "
                     f"Pi1 ({cfg.render.image_size} px, K_t 10 / K_d 5, 40 views)",
         "source": source, "tiny": tiny, "threads": torch.get_num_threads(),
+        "retain_freed_memory": memory.applied(),
         "median_s": med,
         "stage_medians_s": {"render": med["render"], "cut": med["cut"],
                             "test_views_other": med["render_and_cut"] - med["render"] - med["cut"],
@@ -184,6 +185,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.threads:
         set_cpu_threads(a.threads)
+    memory.retain_freed_memory()                        # as the bishtorch CLI does
     source = "procedural" if a.tiny else a.source
     print(json.dumps(run(a.device, repeats=a.repeats, source=source, clouds=a.clouds, tiny=a.tiny), indent=1))
     return 0

@@ -47,13 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"bishtorch: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    from bishtorch import threads  # the CPU thread policy (bench threads): before torch starts OpenMP
+    from bishtorch import memory, threads  # the CPU thread policy (bench threads): before torch starts OpenMP
 
     threads.prefer_passive_wait()
     from bishtorch.cli.common import debug, fail, is_input_error
 
     module = importlib.import_module(COMMANDS[name][0])
     threads.apply_thread_policy()
+    memory.retain_freed_memory()                        # reuse freed temporaries (bishtorch.memory)
     try:
         return int(module.main(rest) or 0)
     except Exception as e:  # noqa: BLE001 - what a command let through: one line unless --debug
