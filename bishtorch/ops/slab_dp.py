@@ -28,6 +28,7 @@ from torch import Tensor
 
 from bishtorch.checks import check_int_arg, check_tensor
 from bishtorch.errors import InputError
+from bishtorch.ops._backend import to_numpy, use_numba
 
 INF_COST = 1 << 40
 """Integer stand-in for ``+inf`` (larger than any real DP cost, ``<= K_t * (W - 1)``)."""
@@ -153,12 +154,15 @@ def slab_dp_backtrack(C: Tensor, m: int, n: int) -> list[tuple[int, int]]:
     return [(i, j) for i, j in pairs if i >= 0]
 
 
-def slab_dp_backtrack_batch(C: Tensor, m, n) -> Tensor:
+def slab_dp_backtrack_batch(C: Tensor, m, n, backend: str = "auto") -> Tensor:
     """:func:`slab_dp_backtrack` for a batch of DPs, all walks stepped together (``Kt`` tensor steps).
 
     Args:
         C: ``[*, Kt, Kd]`` integer slab costs.
         m, n: ``[*]`` (or scalar) valid slab counts.
+        backend: ``"torch"`` (the tensor walk, any device), ``"numba"`` (one DP at a time,
+            :mod:`bishtorch.ops._slab_dp_cpu`; inputs go through the CPU) or ``"auto"`` (numba for CPU tensors
+            when it is installed). The same pairs.
 
     Returns:
         ``[*, P, 2]`` int64 pairs (test slab, bank slab) in the code's order, ``-1`` padded; ``P`` is the
@@ -171,6 +175,12 @@ def slab_dp_backtrack_batch(C: Tensor, m, n) -> Tensor:
     n = torch.as_tensor(n, device=device).to(torch.int64).expand(lead).reshape(-1)
     if Kt == 0 or Kd == 0:  # no slabs at all: every list is empty
         return torch.full((*lead, 1, 2), -1, dtype=torch.int64, device=device)
+    if use_numba(backend, device):
+        from bishtorch.ops._slab_dp_cpu import backtrack_batch
+
+        out = torch.full((m.shape[0], Kt + 1, 2), -1, dtype=torch.int64)
+        P = max(1, backtrack_batch(to_numpy(C.reshape(-1, Kt, Kd)), to_numpy(m), to_numpy(n), out.numpy()))
+        return out[:, :P].reshape(*lead, P, 2).to(device)
     T = slab_dp_table(C).reshape(-1, Kt * Kd)  # [B, Kt * Kd]
     out = torch.full((T.shape[0], Kt + 1, 2), -1, dtype=torch.int64, device=device)
     i, j = m - 1, n - 1

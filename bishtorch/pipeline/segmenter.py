@@ -268,7 +268,8 @@ class BishSegmenter:
             raise InputError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
         M = D.shape[1]
         vid = torch.nonzero(valid).flatten()
-        rank = (D[vid].long() * M + torch.arange(M, device=D.device)).argsort(-1)[:, :cfg.top_k]  # [n, k] ties: first
+        key = D[vid].long() * M + torch.arange(M, device=D.device)     # distinct keys: ties go to the first image
+        rank = key.topk(min(cfg.top_k, M), -1, largest=False).indices  # [n, k] ascending
         d_sel = D[vid[:, None], rank]                                   # in (object, view) order
         matches[vid] = images[rank[:, 0]]
         dist[vid] = d_sel[:, 0]

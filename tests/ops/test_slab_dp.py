@@ -84,6 +84,7 @@ class TestBacktrackBatch:
         m = torch.from_numpy(rng.integers(0, 11, (3, 40))).to(device)  # m = 0, m < n, m = n = 1 all occur
         n = torch.from_numpy(rng.integers(0, 6, (3, 40))).to(device)
         got = slab_dp_backtrack_batch(C, m, n)
+        assert torch.equal(got, slab_dp_backtrack_batch(C, m, n, "torch"))      # the numba kernel on CPU
         refs = [[slab_dp_backtrack_naive(C[a, b].tolist(), int(m[a, b]), int(n[a, b])) for b in range(40)]
                 for a in range(3)]
         assert got.shape == (3, 40, max(len(r) for rr in refs for r in rr), 2) and got.device.type == device.type
@@ -92,10 +93,14 @@ class TestBacktrackBatch:
             assert got[a, b, : len(ref)].tolist() == [list(p) for p in ref], (a, b)
             assert bool((got[a, b, len(ref):] == -1).all())
 
-    def test_empty(self):
-        assert slab_dp_backtrack_batch(torch.zeros(2, 3, 2, dtype=torch.long), 0, 2).tolist() == [[[-1, -1]]] * 2
-        assert slab_dp_backtrack_batch(torch.zeros(2, 0, 5, dtype=torch.long), 0, 0).shape == (2, 1, 2)
-        assert slab_dp_backtrack_batch(torch.zeros(0, 4, 5, dtype=torch.long), 1, 1).shape == (0, 1, 2)
+    @pytest.mark.parametrize("backend", ["torch", "numba"])
+    def test_empty(self, backend):
+        if backend == "numba":
+            pytest.importorskip("numba")
+        assert slab_dp_backtrack_batch(torch.zeros(2, 3, 2, dtype=torch.long), 0, 2, backend).tolist() == [
+            [[-1, -1]]] * 2
+        assert slab_dp_backtrack_batch(torch.zeros(2, 0, 5, dtype=torch.long), 0, 0, backend).shape == (2, 1, 2)
+        assert slab_dp_backtrack_batch(torch.zeros(0, 4, 5, dtype=torch.long), 1, 1, backend).shape == (0, 1, 2)
 
 
 @pytest.mark.parametrize("C,want", [
