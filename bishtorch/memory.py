@@ -3,7 +3,7 @@
 A segmenter call allocates and frees tens of MB of temporaries per cloud (the ``[V, H, W]`` index, label, penalty
 and weight maps of 40 views of 256 x 256). glibc serves blocks above its mmap threshold with fresh pages and hands
 the free top of the heap back to the kernel above its trim threshold, so every cloud page-faults and zeroes those
-pages again: about 15 ms of a 0.14 s cloud on the benchmark's 2-core CPU (``bishtorch bench segmenter``).
+pages again: 15-30 ms of a 0.15 s cloud on the benchmark's 2-core CPU (``bishtorch bench segmenter``).
 :func:`retain_freed_memory` fixes the mmap threshold at glibc's maximum (32 MiB) and turns trimming off, so freed
 blocks are reused. Results do not depend on it; the price is a process that keeps its peak heap.
 ``$BISHTORCH_MALLOC=default`` leaves glibc's policy alone.
