@@ -189,7 +189,7 @@ class BishSegmenter:
             views: optional ``[V]`` or ``[B, V]`` bool mask of the views to use.
         """
         B, V = index.shape[:2]
-        valid = (index >= 0).flatten(2).any(-1)
+        valid = index.flatten(2).amax(-1) >= 0                    # (index >= 0).any(): 20x slower on CPU
         if views is not None:
             valid &= views.to(valid.device).bool().expand(B, V)
         return TestViews(index, valid, prepare_slabs(slabs_h), prepare_slabs(slabs_v))
@@ -268,7 +268,8 @@ class BishSegmenter:
             raise InputError(f"cloud {cloud.name}: no virtual view shows it (empty silhouettes or no view selected)")
         M = D.shape[1]
         vid = torch.nonzero(valid).flatten()
-        rank = (D[vid].long() * M + torch.arange(M, device=D.device)).argsort(-1)[:, :cfg.top_k]  # [n, k] ties: first
+        key = D[vid].long() * M + torch.arange(M, device=D.device)     # distinct keys: ties go to the first image
+        rank = key.topk(min(cfg.top_k, M), -1, largest=False).indices  # [n, k] ascending
         d_sel = D[vid[:, None], rank]                                   # in (object, view) order
         matches[vid] = images[rank[:, 0]]
         dist[vid] = d_sel[:, 0]

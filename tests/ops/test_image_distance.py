@@ -65,6 +65,21 @@ class TestSlabCosts:
                         assert int(C[t, s, i, j]) == row_distance_naive(th.line[t, i], bh.line[s, j])
 
 
+def test_prepare_numba_equals_torch():
+    """The numba preparation: the torch path's features, tables and look-ups (runs of every length, border
+    columns, empty and padded lines)."""
+    pytest.importorskip("numba")
+    sil = np.concatenate([blob_batch(6, 64, 64, seed=12), rect(64, 64, (30, 34), (10, 50))[None]])
+    sil[0, :, :3] = True                                          # runs touching the border
+    sil[1, 20:40, ::3] = True                                     # 1-px runs
+    for slabs in hv(sil, 10):
+        slabs.line[2, 0] = False                                  # an empty line of a valid slab
+        a, b = prepare_slabs(slabs, "torch"), prepare_slabs(slabs, "numba")
+        for x, y in zip((a.valid, *a.feats, a.table, a.idx, a.row), (b.valid, *b.feats, b.table, b.idx, b.row),
+                        strict=True):
+            assert x.dtype == y.dtype and torch.equal(x, y)
+
+
 class TestImageDistance:
     def test_smoke(self, device):
         sil = torch.from_numpy(blob_batch(4, 64, 64)).to(device)
@@ -88,6 +103,21 @@ class TestImageDistance:
         small = image_distance(th, tv, prepare_slabs(bh), prepare_slabs(bv), max_bytes=2000)
         dense = image_distance(th, tv, bh, bv, method="dense", max_bytes=50_000)
         assert all((a == b).all() and (a == c).all() for a, b, c in zip(full, small, dense, strict=True))
+
+    @pytest.mark.parametrize("mode", ["fidelity", "clean"])
+    def test_numba_dp_equals_torch(self, mode):
+        """The numba kernels (run costs, slab DP) give the torch path's integers, with zero-slab images, slabs whose
+        line is empty (cost BIG) and chunks."""
+        pytest.importorskip("numba")
+        sil = np.concatenate([blob_batch(8, 64, 64, seed=11), rect(64, 64, (30, 34), (10, 50))[None]])
+        th, tv = hv(sil[[0, 1, 2, 8]], 10)
+        bh, bv = hv(sil[3:], 5)
+        th.line[0, 1], bh.line[2, 0] = False, False                # valid slabs with an empty line
+        for max_bytes in (2**31, 3000):
+            a = image_distance(th, tv, bh, bv, mode, max_bytes, backend="torch")
+            b = image_distance(th, tv, bh, bv, mode, max_bytes, backend="numba")
+            assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+        assert (b.D.numpy() == image_distance_naive(th, tv, bh, bv, mode)).all()
 
     def test_batch_equals_loop(self):
         sil = blob_batch(6, 64, 64, seed=6)
