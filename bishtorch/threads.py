@@ -21,22 +21,16 @@ machine the page faults cost more than the arithmetic (measured: allocating and 
 makes torch ask for them too (57 ms); it is read when torch first allocates, so :func:`prefer_passive_wait`
 sets it with the wait policy (it changes speed only; a value already set is kept).
 
-Freed memory: glibc returns every block over 32 MB to the system when it is freed, so a training step that
-allocates and frees gigabytes of activations touches fresh memory again at every step, and fresh memory is
-slow on this virtual machine (measured inside a PointNet segmentation step: the first write of a 512 MB
-activation 1.4 s, a second write of the same array 0.09 s). :func:`reuse_freed_memory` tells glibc to keep
-freed memory for reuse (``mallopt``: no ``mmap`` blocks, no trimming); a process then holds its peak memory
-until it exits, and fragmentation adds to it (a segmentation step at batch 32 x 2,048 points: peak 3.7 GB
-without, 5.1 GB with; stable over steps), so only the long training and benchmark commands call it (``bishtorch
-train``, the PointNet benchmark's workers). This module imports
-torch only inside its functions, so that importing it does not start the runtime.
+Freed memory is the other process-wide setting that changes speed: :mod:`bishtorch.memory`.
 """
 
 import os
 import sys
 
+from bishtorch import memory
+
 __all__ = ["DEFAULT_THREADS", "ENV_VAR", "HUGE_PAGES", "apply_thread_policy", "default_cpu_threads", "passive_wait_env",
-           "prefer_passive_wait", "reuse_freed_memory", "set_cpu_threads", "thread_state"]
+           "prefer_passive_wait", "set_cpu_threads", "thread_state"]
 
 DEFAULT_THREADS = 1
 """Threads when nothing is asked for: never slower than one thread (``bm_threads``)."""
@@ -93,23 +87,6 @@ def prefer_passive_wait() -> bool:
     return True
 
 
-_REUSE = {"active": False}
-
-
-def reuse_freed_memory() -> bool:
-    """Make glibc keep freed memory for reuse in this process (``mallopt(M_MMAP_MAX, 0)`` and
-    ``mallopt(M_TRIM_THRESHOLD, -1)``); returns whether it could (``False`` off glibc). Speed only."""
-    import ctypes
-
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
-        return False
-    m_trim_threshold, m_mmap_max = -1, -4
-    _REUSE["active"] = bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, -1))
-    return _REUSE["active"]
-
-
 def passive_wait_env(env: dict | None = None) -> dict:
     """A copy of ``env`` (default ``os.environ``) with :data:`PASSIVE_WAIT` set, for a child process."""
     out = dict(os.environ if env is None else env)
@@ -123,7 +100,7 @@ def thread_state() -> dict:
 
     state = {"torch_threads": torch.get_num_threads(), "torch_interop_threads": torch.get_num_interop_threads(),
              **{k: os.environ.get(k) for k in (*PASSIVE_WAIT, *HUGE_PAGES, "OMP_NUM_THREADS", ENV_VAR)},
-             "reuse_freed_memory": _REUSE["active"]}
+             "retain_freed_memory": memory.applied()}
     try:
         import numba
 

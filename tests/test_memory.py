@@ -20,3 +20,19 @@ def test_applies_on_glibc(monkeypatch):
     if platform.libc_ver()[0] != "glibc":
         pytest.skip("not glibc")
     assert memory.retain_freed_memory() is True and memory.applied()
+
+
+def test_all_blocks_in_a_child_process():
+    """``all_blocks`` in a process of its own (it changes the allocator for good): reported, and torch still
+    allocates, frees and computes."""
+    import subprocess
+
+    code = ("from bishtorch import memory, threads; ok = memory.retain_freed_memory(all_blocks=True); "
+            "import torch; x = torch.ones(64, 1 << 20); del x; "  # 256 MB freed and kept
+            "print(ok, threads.thread_state()['retain_freed_memory'], float(torch.ones(8).sum()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[2] == "8.0"
+    import platform
+
+    if sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc":
+        assert out[:2] == ["True", "all_blocks"]

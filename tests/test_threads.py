@@ -58,17 +58,3 @@ def test_prefer_passive_wait_only_before_torch():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
 
-
-def test_reuse_freed_memory_reported():
-    import subprocess
-    import sys
-
-    code = ("from bishtorch import threads; ok = threads.reuse_freed_memory(); "
-            "import torch; x = torch.ones(64, 1 << 20); del x; "  # 256 MB freed and kept: nothing breaks
-            "print(ok, threads.thread_state()['reuse_freed_memory'], float(torch.ones(8).sum()))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out[0] == out[1] and out[2] == "8.0"
-    import platform
-
-    if platform.libc_ver()[0] == "glibc":
-        assert out[0] == "True"

@@ -460,9 +460,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 0
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    from bishtorch.threads import reuse_freed_memory
+    from bishtorch.memory import retain_freed_memory
 
-    reuse_freed_memory()  # a training step frees and allocates gigabytes: keep them (bishtorch.threads)
+    retain_freed_memory(all_blocks=True)  # a training step frees and allocates gigabytes: keep them
     try:
         cfg = build(TrainRunCfg, compose("train", argv))
     except Exception as e:  # noqa: BLE001 - a bad override or setting: one line, exit code 2

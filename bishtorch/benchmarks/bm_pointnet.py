@@ -13,7 +13,8 @@ in the machine's load hits all of them alike:
 - ``before_stock``: the same earlier model with the runtime as it was then (the allocator's defaults).
 
 All but ``before_stock`` run with the project's runtime, as ``bishtorch train`` (:mod:`bishtorch.threads`:
-torch's large tensors on huge pages, freed memory kept for reuse); each child's settings are recorded (``env``).
+torch's large tensors on huge pages, :mod:`bishtorch.memory` with ``all_blocks``); each child's settings are
+recorded (``env``).
 Medians over repeats: ``before`` / ``fast`` is the speed-up of the code alone, ``before_stock`` / ``fast`` that
 of code and runtime together. Default variants: ``fast``, ``before``, ``before_stock`` (``--models``: each
 holds up to ~5 GB at 2,048 points).
@@ -37,8 +38,9 @@ import torch
 import baselines.pointnet.model as pointnet_model
 from bishtorch.benchmarks.common import write_result
 from bishtorch.device import synchronize
+from bishtorch.memory import retain_freed_memory
 from bishtorch.paths import REPO_ROOT
-from bishtorch.threads import HUGE_PAGES, reuse_freed_memory, thread_state
+from bishtorch.threads import HUGE_PAGES, thread_state
 
 #: the commit whose model ``before`` times (the last one with ``nn.Conv1d`` layers)
 BEFORE = "eae88ee"
@@ -148,7 +150,7 @@ def _worker(conn, task: str, device: str, points: int, amp: bool, variant: dict,
     if threads is not None:
         torch.set_num_threads(threads)
     if variant["runtime"] == "project":
-        reuse_freed_memory()
+        retain_freed_memory(all_blocks=True)
     if variant["rev"] is not None:
         module = model_at(variant["rev"])
         if module is None:
