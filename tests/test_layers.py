@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1] / "bishtorch"
 LAYERS = {
     # 1. structures, kernels, robot, the sensor's data, small utilities
     "structures": 1, "ops": 1, "robot": 1, "sensor": 1, "config": 1, "device": 1, "paths": 1, "provenance": 1,
-    "metrics": 1, "viz": 1, "errors": 1, "checks": 1, "threads": 1,
+    "metrics": 1, "viz": 1, "errors": 1, "checks": 1, "threads": 1, "memory": 1,
     # 2. datasets, file formats, the image pipeline
     "data": 2, "io": 2, "pipeline": 2,
     # 3. perception and simulation
