@@ -154,7 +154,9 @@ def _summary(per_rep: list[dict]) -> dict:
 def _describe(cfg: TrainRunCfg, dataset, method: str, pre_names: dict) -> dict:
     """``run.json``'s identity fields (the format of :mod:`bishtorch.eval.protocol`'s run folders)."""
     tr = cfg.trainer
-    notes = [f"PointNet ({cfg.model.variant}) trained {tr.epochs} epochs on {tr.num_points} points per cloud "
+    length = (f"up to {tr.epochs} epochs (early stopping: patience {tr.patience}, best-validation weights)"
+              if tr.patience else f"{tr.epochs} epochs")
+    notes = [f"PointNet ({cfg.model.variant}) trained {length} on {tr.num_points} points per cloud "
              f"(paper: 500 epochs; the TF release 2,048 points), Adam lr {tr.lr:g}, batch {tr.batch_size}, "
              f"model selection on {100 * tr.val_fraction:g} % of each training fold"]
     if pre_names:
