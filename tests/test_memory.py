@@ -13,14 +13,17 @@ def test_opt_out(monkeypatch):
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
-def test_applies_on_glibc(monkeypatch):
-    monkeypatch.delenv(memory.ENV_VAR, raising=False)
+def test_applies_on_glibc():
+    """In a process of its own: the policy changes the allocator for the rest of the process."""
     import platform
+    import subprocess
 
     if platform.libc_ver()[0] != "glibc":
         pytest.skip("not glibc")
-    assert memory.retain_freed_memory() is True and memory.applied()
-
+    code = "from bishtorch import memory; print(memory.retain_freed_memory(), memory.applied())"
+    env = {k: v for k, v in __import__("os").environ.items() if k != memory.ENV_VAR}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["True", "up_to_32MiB"]
 
 def test_all_blocks_in_a_child_process():
     """``all_blocks`` in a process of its own (it changes the allocator for good): reported, and torch still

@@ -196,17 +196,16 @@ def process_step(task: str, device: str, points: int, amp: bool, variant: dict, 
     return step
 
 
-def interleaved(fns: dict, device, repeats: int) -> dict:
-    """Time each closure ``repeats`` times, round-robin after one warm-up each; seconds per name."""
+def interleaved(fns: dict, repeats: int) -> dict:
+    """Time each step closure ``repeats`` times, round-robin after one warm-up each; seconds per name. (The
+    closures of :func:`process_step` return once their worker has synchronised its device.)"""
     for f in fns.values():
         f()
-        synchronize(device)
     times = {k: [] for k in fns}
     for _ in range(repeats):
         for k, f in fns.items():
             t0 = time.perf_counter()
             f()
-            synchronize(device)
             times[k].append(time.perf_counter() - t0)
     return times
 
@@ -242,7 +241,7 @@ def run(device: str = "cpu", repeats: int = 5, threads: int | None = None, befor
             for task in ("cls", "seg"):
                 fns = {m: process_step(task, dev, points, amp, v, threads) for m, v in variants.items()}
                 payload["env"] = {m: f.env for m, f in fns.items()}
-                times = interleaved(fns, dev, repeats)
+                times = interleaved(fns, repeats)
                 for f in fns.values():
                     f.close()
                 med = {k: statistics.median(v) for k, v in times.items()}
