@@ -106,8 +106,13 @@ def test_model_float32_as_trained(task):
 
     ref, fused, unfused = step(False, torch.float64), step(True, torch.float32), step(False, torch.float32)
     assert len(ref) == len(fused) == len(unfused)
-    floor = 1e-3 * max(float(r.abs().max()) for r in ref)  # biases before a BatchNorm: a gradient of 0 + rounding
+    floor = 1e-3 * max(float(r.abs().max()) for r in ref)
     for r, f, u in zip(ref, fused, unfused, strict=True):
-        scale = max(float(r.abs().max()), floor)
+        if float(r.abs().max()) < floor:
+            # a bias before a BatchNorm: its gradient is 0 in exact arithmetic, so both float32 models give rounding
+            # noise only, whose size depends on the BLAS kernel and thread count: bound it, do not rank it
+            assert float((f - r).abs().max()) <= 1e-3 * floor and float((u - r).abs().max()) <= 1e-2 * floor
+            continue
+        scale = float(r.abs().max())
         err_f, err_u = float((f - r).abs().max()) / scale, float((u - r).abs().max()) / scale
         assert err_f <= max(err_u, 1e-4), (err_f, err_u)
