@@ -25,6 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--paper", default=str(DEFAULT_PAPER), help="the paper's numbers (JSON)")
     parser.add_argument("--trials", help="grasping-trials summary.json (bishtorch trials): Fig. 11, 12, Table IV")
     parser.add_argument("--selection", help="selection-protocol folder (scripts/selection.py): ablation, yaw curves")
+    parser.add_argument("--fidelity-gap", metavar="RESULTS_JSON",
+                        help="the fidelity-gap aggregates (scripts/fidelity_gap.py summary --json): hypotheses table")
     parser.add_argument("--examples-per-category", type=int, default=2,
                         help="segmented example pictures per category and row (0: none)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -33,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         write_report(args.runs, args.out, paper_path=args.paper, title=args.title,
                      examples_per_category=args.examples_per_category, trials=args.trials, carry=args.carry,
-                     selection=args.selection)
+                     selection=args.selection, fidelity_gap=args.fidelity_gap)
     except (FileNotFoundError, RunFormatError) as e:
         print(f"bishtorch report: {e}", file=sys.stderr)
         return 2

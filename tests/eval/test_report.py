@@ -238,3 +238,40 @@ def test_report_selection_section(runs, tmp_path, capsys):
     assert "| fidelity | K=2 | top1-knn | 66.00 | 88.91 | 0.426 |" in md and "| 81.00 | 89.58 | 0.710* |" in md
     assert "Selection, by the rule written before the results (`README.md` there): 1. clean; 2. eq4." in md
     assert (out / "figures" / "selection_yaw_psb15.png").is_file()
+
+
+def test_report_fidelity_gap_section(runs, tmp_path, capsys):
+    gap = {"paper": {"cat_acc": 71.42, "seg_acc": 90.38},
+           "h1_categories": {"ours": {"clouds": 300, "cat_acc": 69.0, "seg_acc": 86.29},
+                             "swaps": {"-Bird +Mech": {"clouds": 300, "cat_acc": 72.67, "seg_acc": 87.10},
+                                       "-Armadillo +Mech": {"clouds": 300, "cat_acc": 70.33, "seg_acc": 89.52}},
+                             "every_15_of_19": {"subsets": 3876, "cat_min": 56.0, "cat_median": 64.67,
+                                                "cat_max": 72.67, "seg_min": 76.84, "seg_median": 82.98,
+                                                "seg_max": 90.62, "below_ours_cat": 3689, "below_ours_seg": 3547,
+                                                "reach_paper_cat": 6, "reach_paper_seg": 1, "reach_paper_both": 0}},
+           "runs": {"radius0.75": {"overrides": ["data.surfels.radius_m=0.0075"], "clouds": 300, "cat_acc": 66.33,
+                                   "seg_acc": 87.70},
+                    "psb19": {"overrides": ["data=psb"], "clouds": 380, "cat_acc": 1.0, "seg_acc": 2.0},
+                    "near0.25": {"overrides": ["render.near=0.25"], "clouds": 300, "cat_acc": 72.0, "seg_acc": 91.0}},
+           "h2_subsets_exact_new_folds": {"runs": {"sub19-s1": {"clouds": 285, "cat_acc": 63.86, "seg_acc": 86.29}}}}
+    path = tmp_path / "gap.json"
+    write_json(path, gap)
+    out = tmp_path / "r"
+    assert main(["report", str(runs), "--fidelity-gap", str(path), "--out", str(out),
+                 "--examples-per-category", "0"]) == 0
+    md = (out / "report.md").read_text()
+    assert "## The fidelity gap: hypotheses tested" in md
+    assert "| baseline | our 15 categories (300 models), fold seed 0 | 300 | 69.00 | 86.29 | +0.00 | +0.00 | no |" in md
+    assert "| which categories | best single swap for Cat.: -Bird +Mech | 300 | 72.67 | 87.10 | +3.67 | +0.81 | no |" in md
+    assert "best single swap for Segm.: -Armadillo +Mech | 300 | 70.33 | 89.52 | +1.33 | +3.23 | no |" in md
+    assert "| which models | 19 per category, new 4-fold split (sub19-s1) | 285 | 63.86 |" in md
+    assert "| surfel radius | radius0.75: data.surfels.radius_m=0.0075 | 300 | 66.33 | 87.70 | -2.67 | +1.41 | no |" in md
+    assert "| near plane | near0.25: render.near=0.25 | 300 | 72.00 | 91.00 | +3.00 | +4.71 | yes |" in md
+    assert "psb19" not in md.split("## The fidelity gap")[1]        # the baseline run is the baseline row
+    assert "reaching the paper: 6 in Cat., 1 in Segm., 0 in both" in md
+    del gap["h1_categories"]["ours"]["seg_acc"]
+    write_json(path, gap)
+    bad = tmp_path / "bad"
+    assert main(["report", str(runs), "--fidelity-gap", str(path), "--out", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "gap.json: missing field h1_categories.ours.seg_acc" in err and not bad.exists()

@@ -44,6 +44,7 @@ from bishtorch.eval.report.figures import fig_confusion, fig_examples, fig_per_c
 from bishtorch.eval.report.sections import (
     _all_rows,
     _completeness,
+    _fidelity_gap,
     _header,
     _headline,
     _is_main,
@@ -55,6 +56,7 @@ from bishtorch.eval.report.sections import (
     _training_curves,
     _trials,
     _write_bytes,
+    read_fidelity_gap,
 )
 from bishtorch.eval.summary import load_run
 from bishtorch.provenance import read_json, write_json
@@ -67,14 +69,15 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
                  paper_path: str | Path = DEFAULT_PAPER, title: str = DEFAULT_TITLE,
                  examples_per_category: int = 2, log: Callable[[str], None] | None = print,
                  trials: str | Path | None = None, carry: str | Path | None = None,
-                 selection: str | Path | None = None) -> list[Path]:
+                 selection: str | Path | None = None, fidelity_gap: str | Path | None = None) -> list[Path]:
     """Write the report of ``run_dirs`` (run folders, or folders / globs holding them) into ``out_dir``.
 
     ``trials``: a grasping-trials ``summary.json`` (:mod:`bishtorch.eval.trials`) for Fig. 11, Fig. 12 and Table IV.
     ``carry``: an earlier report's ``results.json``; its rows that no run of ``run_dirs`` replaces are kept, marked
     carried (:func:`~bishtorch.eval.report.collect.carried_rows`), so that a report can be rebuilt when some of
     its run folders are gone. ``selection``: a selection-protocol folder (``scripts/selection.py``: ``ablation.json``,
-    ``selection.json``, ``yaw_*.png``) for the section beyond the paper.
+    ``selection.json``, ``yaw_*.png``) for the section beyond the paper. ``fidelity_gap``: the fidelity-gap
+    aggregates (``scripts/fidelity_gap.py summary --json``) for the hypotheses table.
 
     PNG files left in ``out_dir/figures`` by a previous report are removed first. Summaries are read from each
     run's ``summary.json`` or (re)computed and written there (:func:`bishtorch.eval.summary.load_run`).
@@ -95,6 +98,7 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
     if not rows:
         raise FileNotFoundError("no run folder found")
     trials_summary = None if trials is None else read_json(trials)
+    gap = None if fidelity_gap is None else read_fidelity_gap(fidelity_gap)
     written: list[Path] = []
 
     def emit(path: Path) -> Path:
@@ -163,6 +167,8 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         _trials(doc, trials_summary, trials, paper, figure)
     if selection is not None:
         _selection(doc, selection, figure)
+    if gap is not None:
+        _fidelity_gap(doc, gap, _rel(fidelity_gap))
 
     if examples_per_category > 0:
         ex_images = []

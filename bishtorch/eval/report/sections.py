@@ -24,6 +24,7 @@ from bishtorch.eval.report.collect import (
 )
 from bishtorch.eval.report.document import Doc
 from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_headline
+from bishtorch.eval.summary import RunFormatError
 from bishtorch.provenance import read_json, write_bytes
 
 
@@ -471,3 +472,74 @@ def _selection(doc: Doc, folder: str | Path, figure) -> None:
     doc.images([figure(f"figures/selection_{png.stem}.png", png.read_bytes(),
                        f"Accuracy against yaw ({png.stem.removeprefix('yaw_').replace('_', ', ')}), bank unchanged")
                 for png in sorted(folder.glob("yaw_*.png"))])
+
+
+def read_fidelity_gap(path: str | Path) -> dict:
+    """The fidelity-gap aggregates of ``scripts/fidelity_gap.py summary --json``, checked for the fields the report
+    reads (a :class:`RunFormatError` naming the file and field, before anything is written)."""
+    g = read_json(path)
+    for keys in (("paper", "cat_acc"), ("paper", "seg_acc"), ("h1_categories", "ours", "cat_acc"),
+                 ("h1_categories", "ours", "seg_acc"), ("h1_categories", "ours", "clouds"), ("runs",)):
+        node = g
+        for depth, k in enumerate(keys):
+            if not isinstance(node, dict) or k not in node:
+                raise RunFormatError(f"{path}: missing field {'.'.join(keys[:depth + 1])} "
+                                     "(write it with scripts/fidelity_gap.py summary --json)")
+            node = node[k]
+    return g
+
+
+def _fidelity_gap(doc: Doc, g: dict, source: str) -> None:
+    """The fidelity gap (issue 17): each testable difference from the paper's setup as a question, from the
+    aggregates of :func:`read_fidelity_gap`: how far it moves the fidelity mode's Pi1 numbers, against the gap to
+    the paper. Every figure comes from the file; "reaches" means both of the paper's numbers."""
+    paper, base, runs, h1 = g["paper"], g["h1_categories"]["ours"], g["runs"], g["h1_categories"]
+    b_cat, b_seg = base["cat_acc"], base["seg_acc"]
+
+    def row(hyp, what, clouds, cat, seg):
+        return [hyp, what, str(clouds), fmt_acc(cat), fmt_acc(seg), fmt_diff(cat, b_cat), fmt_diff(seg, b_seg),
+                "yes" if cat >= paper["cat_acc"] and seg >= paper["seg_acc"] else "no"]
+
+    rows = [row("baseline", "our 15 categories (300 models), fold seed 0", base["clouds"], b_cat, b_seg)]
+    swaps = h1.get("swaps", {})
+    for key, label in (("cat_acc", "Cat."), ("seg_acc", "Segm.")):
+        if swaps:
+            name, best = max(swaps.items(), key=lambda kv: kv[1][key])
+            rows.append(row("which categories", f"best single swap for {label}: {name}", best["clouds"],
+                            best["cat_acc"], best["seg_acc"]))
+    for group, what in (("h2_subsets_exact_full_folds", "19 per category, same folds"),
+                        ("h2_subsets_exact_new_folds", "19 per category, new 4-fold split")):
+        for name, r in sorted(g.get(group, {}).get("runs", {}).items()):
+            rows.append(row("which models", f"{what} ({name})", r["clouds"], r["cat_acc"], r["seg_acc"]))
+    hyp = {"radius": "surfel radius", "near": "near plane"}
+    for name, r in sorted(runs.items()):
+        kind = next((h for k, h in hyp.items() if name.startswith(k)), None)
+        if kind is not None:
+            rows.append(row(kind, f"{name}: {', '.join(r.get('overrides', []))}", r["clouds"], r["cat_acc"],
+                            r["seg_acc"]))
+    rows.append(["paper", "285 models of 15 unnamed categories", "285", fmt_acc(paper["cat_acc"]),
+                 fmt_acc(paper["seg_acc"]), fmt_diff(paper["cat_acc"], b_cat), fmt_diff(paper["seg_acc"], b_seg),
+                 ""])
+    doc.h(2, "The fidelity gap: hypotheses tested")
+    doc.p(f"Fidelity mode, PSB, Pi1, 4-fold CV (from `{source}`; method and discussion in the README beside "
+          "it). Each row asks whether one difference from the paper's setup moves our numbers by the size of the "
+          "gap; none of them selects a setting. \"Reaches\": both of the paper's numbers.")
+    doc.table(["hypothesis", "run", "clouds", "Cat. (%)", "Segm. (%)", "Δ Cat.", "Δ Segm.", "reaches"], rows)
+    every = h1.get("every_15_of_19")
+    if every:
+        doc.p(f"Every choice of 15 of the 19 PSB categories ({every['subsets']:,}): Cat. {fmt_acc(every['cat_min'])}"
+              f" / {fmt_acc(every['cat_median'])} / {fmt_acc(every['cat_max'])} (min / median / max), Segm. "
+              f"{fmt_acc(every['seg_min'])} / {fmt_acc(every['seg_median'])} / {fmt_acc(every['seg_max'])}; "
+              f"{every['below_ours_cat']:,} below ours in Cat., {every['below_ours_seg']:,} in Segm.; reaching the "
+              f"paper: {every['reach_paper_cat']} in Cat., {every['reach_paper_seg']} in Segm., "
+              f"{every['reach_paper_both']} in both.")
+    approx = g.get("h2_subsets_approx")
+    if approx:
+        c, s = approx["cat_acc"], approx["seg_acc"]
+        doc.p(f"19 of 20 test clouds per category, banks unchanged ({approx['draws']:,} draws): Cat. "
+              f"{fmt_acc(c['p05'])}-{fmt_acc(c['p95'])}, Segm. {fmt_acc(s['p05'])}-{fmt_acc(s['p95'])} (5-95 %).")
+    near = g.get("near_check")
+    if near:
+        doc.p(f"Near plane: the nearest surfel centre over {near['clouds']} clouds and all views is at "
+              f"{near['min_depth_m']:.4f} m ({near['cloud']}); the near plane at {near['near_m']} m "
+              + ("clips it." if near["clipped_by_near"] else "clips nothing."))
