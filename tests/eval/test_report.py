@@ -262,10 +262,12 @@ def test_report_fidelity_gap_section(runs, tmp_path, capsys):
     md = (out / "report.md").read_text()
     assert "## The fidelity gap: hypotheses tested" in md
     assert "| baseline | our 15 categories (300 models), fold seed 0 | 300 | 69.00 | 86.29 | +0.00 | +0.00 | no |" in md
-    assert "| which categories | best single swap for Cat.: -Bird +Mech | 300 | 72.67 | 87.10 | +3.67 | +0.81 | no |" in md
+    assert "| which categories | best single swap for Cat.: -Bird +Mech | 300 | 72.67 | 87.10 | +3.67 | +0.81 | no |" \
+        in md
     assert "best single swap for Segm.: -Armadillo +Mech | 300 | 70.33 | 89.52 | +1.33 | +3.23 | no |" in md
     assert "| which models | 19 per category, new 4-fold split (sub19-s1) | 285 | 63.86 |" in md
-    assert "| surfel radius | radius0.75: data.surfels.radius_m=0.0075 | 300 | 66.33 | 87.70 | -2.67 | +1.41 | no |" in md
+    assert "| surfel radius | radius0.75: data.surfels.radius_m=0.0075 | 300 | 66.33 | 87.70 | -2.67 | +1.41 | no |" \
+        in md
     assert "| near plane | near0.25: render.near=0.25 | 300 | 72.00 | 91.00 | +3.00 | +4.71 | yes |" in md
     assert "psb19" not in md.split("## The fidelity gap")[1]        # the baseline run is the baseline row
     assert "reaching the paper: 6 in Cat., 1 in Segm., 0 in both" in md
@@ -275,3 +277,49 @@ def test_report_fidelity_gap_section(runs, tmp_path, capsys):
     assert main(["report", str(runs), "--fidelity-gap", str(path), "--out", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "gap.json: missing field h1_categories.ours.seg_acc" in err and not bad.exists()
+
+
+def _one_rep(correct_a2: int) -> dict:
+    """One repetition, 2 folds: cat 100 %, seg (90 + correct_a2 + 150 + 40) / 400."""
+    return {(0, 0): [("A_1", "A", "A", 100, 90), ("B_1", "B", "B", 50, 40)],
+            (0, 1): [("A_2", "A", "A", 100, correct_a2), ("B_2", "B", "B", 150, 150)]}
+
+
+def test_report_named_mode_and_yaw_curve(tmp_path):
+    """A named mode beyond the paper (``beyond_paper`` in run.json) gets its own variant, a headline row and its
+    Table III column; runs of the yaw protocol get the pose-robustness section: one row per yaw, the spread and
+    whether it is flat within 2 points."""
+    root = tmp_path / "runs"
+    make_run(root, "paper", table="III")
+    named = {"beyond_paper": {"yaw_search_deg": [0.0, 9.0, 18.0]}, "mode": "clean", "categorize": "eq4"}
+    make_run(root, "named", table="III", **named)
+    for yaw, k in ((0.0, 100), (20.0, 95), (40.0, 99)):
+        make_run(root, f"yaw{yaw:g}", table="yaw", folds=_one_rep(k), **named,
+                 protocol={"folds": 2, "repetitions": 1, "seeds": [0], "yaw_deg": yaw})
+    out = tmp_path / "r"
+    assert main(["report", str(root), "--out", str(out), "--examples-per-category", "0"]) == 0
+    md = (out / "report.md").read_text()
+    head = md.split("## At a glance")[1].split("\n## ")[0]
+    assert "| Table III, psb2, BiSH-PA (fidelity) | 75.00 |" in head
+    assert ("| Table III, psb2, BiSH-PA (named mode: clean, eq4, yaw search 0-18 deg (3 turns)) | 75.00 | 71.42 |"
+            in head)
+    assert "yaw" not in head.replace("yaw search", "")                    # the yaw rows are not headline rows
+    assert "| BiSH-PA (clean · knn · eq4 · as distributed · yaw search 0-18 deg (3 turns)) |" in md   # Table III
+    assert head.index("(fidelity)") < head.index("(named mode")
+    yaw = md.split("## Pose robustness: accuracy against yaw")[1].split("\n## ")[0]
+    # seg: (90 + k + 150 + 40) / 400 -> 95.00, 93.75, 94.75
+    assert "| 0 | 100.00 | 95.00 | 4 |" in yaw and "| 20 | 100.00 | 93.75 | 4 |" in yaw
+    assert "| 40 | 100.00 | 94.75 | 4 |" in yaw and yaw.index("| 0 |") < yaw.index("| 20 |") < yaw.index("| 40 |")
+    assert "Spread over the yaws run (0, 20, 40 deg): Cat. 0.00, Segm. 1.25 points: flat within 2 points." in yaw
+    assert (out / "figures" / "yaw_curves.png").is_file()
+    assert not list((out / "figures").glob("*yaw0*"))                    # no per-category / confusion per yaw
+    rows = read_json(out / "results.json")
+    yaws = sorted(r["yaw_deg"] for r in rows if r["table"] == "yaw")
+    assert yaws == [0.0, 20.0, 40.0]
+    assert {r["beyond"] for r in rows if r["table"] == "III"} == {None, "yaw search 0-18 deg (3 turns)"}
+    # carried again: the yaw rows and the named mode keep their keys (no duplicate, nothing lost)
+    again = tmp_path / "again"
+    assert main(["report", "--carry", str(out / "results.json"), "--out", str(again),
+                 "--examples-per-category", "0"]) == 0
+    assert len(read_json(again / "results.json")) == len(rows)
+    assert "Spread over the yaws run (0, 20, 40 deg)" in (again / "report.md").read_text()

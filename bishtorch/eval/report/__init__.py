@@ -56,6 +56,7 @@ from bishtorch.eval.report.sections import (
     _training_curves,
     _trials,
     _write_bytes,
+    _yaw_curves,
     read_fidelity_gap,
 )
 from bishtorch.eval.summary import load_run
@@ -140,7 +141,7 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         return None if png is None else figure(rel, png, caption + " (carried: drawn by the earlier report)")
 
     doc.h(2, "Per-category accuracy")
-    doc.images([im for r in rows if (r.per_category() or r.carried is not None) and not r.scan
+    doc.images([im for r in rows if (r.per_category() or r.carried is not None) and not r.scan and r.yaw_deg is None
                 if (im := picture("per_category", r, fig_per_category,
                                   f"{r.label}: categorization and segmentation accuracy per category"))])
     doc.h(2, "Confusion matrices")
@@ -163,6 +164,7 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
         doc.p(f"Paper, {t4.get('source', 'Table IV')}: {r['phase']} {fmt_time(r['mean_s'])} ± "
               f"{fmt_time(r['std_s'])} s ({t4.get('title', '')}).")
 
+    _yaw_curves(doc, rows, figure)
     if trials is not None:
         _trials(doc, trials_summary, trials, paper, figure)
     if selection is not None:

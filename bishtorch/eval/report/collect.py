@@ -31,7 +31,8 @@ EXAMPLES_NOTE = "pictures of PSB models are generated locally by `bishtorch repo
 
 
 
-_VARIANT = ("mode", "fusion", "categorize", "orientation")
+_VARIANT = ("mode", "fusion", "categorize", "orientation", "beyond")
+_PAPER_VARIANT = _VARIANT[:4]          # the fields every results row has ("beyond": only runs beyond the paper)
 
 
 
@@ -53,6 +54,30 @@ def _scan_variant(run: dict) -> dict:
     if "test_fraction" not in proto and "view_filter" not in proto:
         return {}
     return {"test_fraction": proto.get("test_fraction"), "view_filter": bool(proto.get("view_filter"))}
+
+
+
+def beyond_label(beyond: dict | None) -> str | None:
+    """A compact label of a run's settings beyond the paper (``run.json``'s ``beyond_paper``), ``None`` without."""
+    if not beyond:
+        return None
+    parts = []
+    if beyond.get("k_proto") is not None:
+        parts.append(f"K={beyond['k_proto']} prototypes")
+    if beyond.get("top_k") is not None:
+        parts.append(f"top-{beyond['top_k']} retrieval")
+    turns = beyond.get("yaw_search_deg")
+    if turns:
+        parts.append(f"yaw search {min(turns):g}-{max(turns):g} deg ({len(turns)} turns)")
+    parts += [f"{k}={v}" for k, v in sorted(beyond.items()) if k not in ("k_proto", "top_k", "yaw_search_deg")]
+    return ", ".join(parts)
+
+
+
+def _yaw(run: dict) -> float | None:
+    """The pose-robustness protocol's turn of a run's test clouds (``None`` for ordinary runs)."""
+    y = (run.get("protocol") or {}).get("yaw_deg")
+    return None if y is None and run.get("table") != "yaw" else float(y or 0.0)
 
 
 
@@ -110,6 +135,8 @@ class Row:
     variant: dict
     runs: list[dict] = field(default_factory=list)
     scan: dict = field(default_factory=dict)
+    #: the pose-robustness protocol's turn of the test clouds about the vertical [deg] (``None``: not turned)
+    yaw_deg: float | None = None
     #: a row of an earlier report's ``results.json`` whose run folders are no longer at hand (:func:`carried_rows`)
     carried: dict | None = None
 
@@ -126,13 +153,15 @@ class Row:
     @property
     def variant_label(self) -> str:
         scan = [_scan_label(self.scan)] if self.scan else []
+        scan += [] if self.yaw_deg is None else [f"yaw {self.yaw_deg:g} deg"]
         return " · ".join([self.dataset["name"], *(str(self.variant[k]) for k in _VARIANT if self.variant[k]), *scan])
 
     @property
     def slug(self) -> str:
         s = "_".join([f"t{self.table}", self.dataset["name"], self.method, self.params_label,
                       *(str(self.variant[k]) for k in _VARIANT if self.variant[k]),
-                      *(f"{k}{v}" for k, v in self.scan.items())])
+                      *(f"{k}{v}" for k, v in self.scan.items()),
+                      *([] if self.yaw_deg is None else [f"yaw{self.yaw_deg:g}"])])
         return re.sub(r"[^A-Za-z0-9]+", "-", s).strip("-").lower()
 
     @property
@@ -214,7 +243,7 @@ class Row:
 def _row_key(row: Row, with_params: bool = True) -> tuple:
     return (row.table, row.dataset["name"], row.method,
             json.dumps(row.params, sort_keys=True) if with_params else "",
-            *(str(row.variant[k]) for k in _VARIANT), json.dumps(row.scan, sort_keys=True))
+            *(str(row.variant.get(k)) for k in _VARIANT), json.dumps(row.scan, sort_keys=True), str(row.yaw_deg))
 
 
 
@@ -222,14 +251,15 @@ def group_runs(runs: list[dict]) -> list[Row]:
     """Group loaded runs (:func:`bishtorch.eval.summary.load_run`) into report rows, in a stable order."""
     rows: dict[tuple, Row] = {}
     for run in runs:
-        row = Row(run["table"], run["dataset"], run["method"], _params_name(run), {k: run.get(k) for k in _VARIANT},
-                  scan=_scan_variant(run))
+        variant = {**{k: run.get(k) for k in _PAPER_VARIANT}, "beyond": beyond_label(run.get("beyond_paper"))}
+        row = Row(run["table"], run["dataset"], run["method"], _params_name(run), variant, scan=_scan_variant(run),
+                  yaw_deg=_yaw(run))
         rows.setdefault(_row_key(row), row).runs.append(run)
     return [rows[k] for k in sorted(rows)]
 
 
 
-_CARRIED_FIELDS = ("table", "dataset", "method", "params", *_VARIANT, "cat_acc", "seg_acc", "n_clouds",
+_CARRIED_FIELDS = ("table", "dataset", "method", "params", *_PAPER_VARIANT, "cat_acc", "seg_acc", "n_clouds",
                    "repetitions", "complete", "status")
 
 
@@ -252,7 +282,8 @@ def carried_rows(results: list[dict], rows: list[Row], source: str) -> list[Row]
         if missing:
             raise RunFormatError(f"{source}: row {i}: missing field(s) {', '.join(missing)}")
         row = Row(str(res["table"]), {"name": res["dataset"], "source": res.get("dataset_source")},
-                  str(res["method"]), res["params"], {k: res[k] for k in _VARIANT}, scan=dict(res.get("scan") or {}),
+                  str(res["method"]), res["params"], {k: res.get(k) for k in _VARIANT},
+                  scan=dict(res.get("scan") or {}), yaw_deg=res.get("yaw_deg"),
                   carried={**res, "carried_from": res.get("carried_from") or source})
         if _row_key(row) not in have and not (row.table == "III" and _row_key(row, False) in have):
             out.append(row)
@@ -346,7 +377,7 @@ def _completeness_groups(rows: list[Row]) -> dict[str, list[Row]]:
     """Completeness rows grouped by everything but the scan level and filter (one plot / table each)."""
     groups: dict[str, list[Row]] = {}
     for r in rows:
-        if r.scan:
+        if r.scan and r.yaw_deg is None:
             label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
                                 *(str(r.variant[k]) for k in _VARIANT if r.variant[k])])
             groups.setdefault(label, []).append(r)

@@ -200,3 +200,29 @@ def fig_headline(items: list[tuple[str, float | None, float | None, float | None
         ax.set_title(f"{title} accuracy (%)", fontsize=9)
     axes[0].legend(fontsize=7, loc="lower left")
     return _png(fig)
+
+
+def fig_yaw(groups: dict[str, list[Row]]) -> bytes:
+    """Categorization and segmentation accuracy against the test clouds' yaw, one line per group (rows sorted by
+    yaw); the band marks 2 points below each line's best; the legend below both panels."""
+    fig = Figure(figsize=(9.0, 3.6 + 0.22 * len(groups)))
+    axes = fig.subplots(1, 2)
+    for ax, (m, title) in zip(axes, (("cat_acc", "categorization"), ("seg_acc", "segmentation")), strict=True):
+        lo, hi = 100.0, 0.0
+        for i, (label, rows) in enumerate(groups.items()):
+            pts = [(r.yaw_deg, r.stats[m]) for r in rows if _num(r.stats[m])]
+            if not pts:
+                continue
+            x, y = map(np.asarray, zip(*pts, strict=True))
+            ax.plot(x, y, marker="o", color=_colour(i), label=label if m == "cat_acc" else None)
+            ax.axhspan(y.max() - 2.0, y.max(), color=_colour(i), alpha=0.12, lw=0)
+            lo, hi = min(lo, float(y.min())), max(hi, float(y.max()))
+        if hi >= lo:
+            ax.set_ylim(max(0.0, min(lo - 3.0, hi - 10.0)), min(101.0, hi + 2.0))   # at least a 10-point span
+        ax.set_xlabel("yaw of the test clouds (deg)")
+        ax.set_ylabel(f"{title} accuracy (%)")
+        ax.set_xticks(range(0, 50, 5))
+        ax.grid(alpha=0.3)
+    fig.legend(loc="lower center", fontsize=7, ncol=1, frameon=False)
+    fig.subplots_adjust(wspace=0.3, bottom=0.2 + 0.06 * len(groups))
+    return _png(fig)

@@ -23,7 +23,7 @@ from bishtorch.eval.report.collect import (
     fmt_time,
 )
 from bishtorch.eval.report.document import Doc
-from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_headline
+from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_headline, fig_yaw
 from bishtorch.eval.summary import RunFormatError
 from bishtorch.provenance import read_json, write_bytes
 
@@ -61,6 +61,8 @@ def _results_rows(rows: list[Row], paper: Paper) -> list[dict]:
         if row.scan:
             out[-1]["scan"] = row.scan
             out[-1]["completeness"] = completeness_stats(row)
+        if row.yaw_deg is not None:
+            out[-1]["yaw_deg"] = row.yaw_deg
     return out
 
 
@@ -310,11 +312,12 @@ def _completeness(doc: Doc, rows: list[Row], paper: Paper, figure) -> None:
 
 def _all_rows(doc: Doc, results: list[dict]) -> None:
     doc.h(2, "All rows")
-    doc.table(["table", "dataset", "method", "params", "mode", "fusion", "categorize", "orientation", "scan",
-               "Cat. (%)", "Segm. (%)", "time (s)", "clouds", "status", "device"],
+    doc.table(["table", "dataset", "method", "params", "mode", "fusion", "categorize", "orientation",
+               "beyond the paper", "scan", "Cat. (%)", "Segm. (%)", "time (s)", "clouds", "status", "device"],
               [[r["table"], r["dataset"], r["method"], r["params"] if isinstance(r["params"], str) else
                 json.dumps(r["params"]), *(str(r.get(k) or _NA) for k in _VARIANT),
-                _scan_label(r.get("scan") or {}) or _NA, fmt_acc(r["cat_acc"]),
+                _scan_label(r.get("scan") or {}) or (_NA if r.get("yaw_deg") is None else f"yaw {r['yaw_deg']:g} deg"),
+                fmt_acc(r["cat_acc"]),
                 fmt_acc(r["seg_acc"]), fmt_time(r["time_per_cloud_s"]), str(r["n_clouds"]), r["status"],
                 r["device"]] for r in results])
 
@@ -322,8 +325,8 @@ def _all_rows(doc: Doc, results: list[dict]) -> None:
 
 def _is_main(row: Row) -> bool:
     """Rows that get a confusion matrix and example pictures: Table III rows and Pi1 (or unnamed) parameter sets."""
-    if row.scan:
-        return False                       # the completeness rows have their own section
+    if row.scan or row.yaw_deg is not None:
+        return False                       # the completeness and yaw rows have their own sections
     return row.table != "II" or not isinstance(row.params, str) or row.params.lower() == "pi1"
 
 
@@ -385,7 +388,8 @@ def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> No
 
 
 def _default_variant(row: Row) -> bool:
-    return (row.variant.get("fusion"), row.variant.get("categorize"), row.variant.get("orientation")) in (
+    return not row.variant.get("beyond") and (
+        row.variant.get("fusion"), row.variant.get("categorize"), row.variant.get("orientation")) in (
         ("knn", "released", "as distributed"), (None, None, None))
 
 
@@ -397,8 +401,11 @@ def _headline(doc: Doc, rows: list[Row], paper: Paper, trials: dict | None, figu
     body, bars = [], []
     methods = paper.data.get("table_iii", {}).get("methods", [])
     order = {m: i for i, m in enumerate(methods)}
-    for r in sorted(rows, key=lambda r: (r.table, r.dataset["name"], order.get(r.method, len(order)), r.method)):
-        if r.scan or paper.dataset_key(r.dataset) is None or not _default_variant(r) or not r.stats["n_clouds"]:
+    for r in sorted(rows, key=lambda r: (r.table, r.dataset["name"], order.get(r.method, len(order)), r.method,
+                                         bool(r.variant.get("beyond")))):
+        named = r.method == "BiSH-PA" and bool(r.variant.get("beyond"))     # a named mode beyond the paper
+        if (r.scan or r.yaw_deg is not None or paper.dataset_key(r.dataset) is None or not r.stats["n_clouds"]
+                or not (_default_variant(r) or named)):
             continue
         if r.table == "II" and str(r.params).lower() == "pi1":
             ref, what = paper.table2(r.dataset, r.params), f"Table II, {r.dataset['name']}, BiSH-PA Pi1"
@@ -406,11 +413,15 @@ def _headline(doc: Doc, rows: list[Row], paper: Paper, trials: dict | None, figu
             ref, what = paper.table3(r.dataset, r.method), f"Table III, {r.dataset['name']}, {r.method}"
         else:
             continue
-        what += f" ({r.variant['mode']})" if r.variant.get("mode") and r.method == "BiSH-PA" else ""
+        if named:
+            what += f" (named mode: {r.variant['mode']}, {r.variant['categorize']}, {r.variant['beyond']})"
+        elif r.variant.get("mode") and r.method == "BiSH-PA":
+            what += f" ({r.variant['mode']})"
         st, ref = r.stats, ref or {}
         body.append([what, fmt_acc(st["cat_acc"]), fmt_acc(ref.get("cat_acc")), fmt_acc(st["seg_acc"]),
                      fmt_acc(ref.get("seg_acc")), _reps_folds(st), r.status()])
-        bars.append((what.replace("Table ", "T").replace(", ", "\n", 1), st["cat_acc"], ref.get("cat_acc"),
+        short = f"Table {r.table}, {r.dataset['name']}, named mode" if named else what
+        bars.append((short.replace("Table ", "T").replace(", ", "\n", 1), st["cat_acc"], ref.get("cat_acc"),
                      st["seg_acc"], ref.get("seg_acc")))
     if trials is not None:
         from bishtorch.eval import report_trials as rt
@@ -543,3 +554,45 @@ def _fidelity_gap(doc: Doc, g: dict, source: str) -> None:
         doc.p(f"Near plane: the nearest surfel centre over {near['clouds']} clouds and all views is at "
               f"{near['min_depth_m']:.4f} m ({near['cloud']}); the near plane at {near['near_m']} m "
               + ("clips it." if near["clipped_by_near"] else "clips nothing."))
+
+
+def yaw_groups(rows: list[Row]) -> dict[str, list[Row]]:
+    """Pose-robustness rows (``yaw_deg`` set) grouped by everything but the yaw, each group sorted by yaw."""
+    groups: dict[str, list[Row]] = {}
+    for r in rows:
+        if r.yaw_deg is not None:
+            label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
+                                *(str(r.variant[k]) for k in _VARIANT if r.variant.get(k))])
+            groups.setdefault(label, []).append(r)
+    for g in groups.values():
+        g.sort(key=lambda r: r.yaw_deg)
+    return groups
+
+
+def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
+    """Accuracy against the yaw of the test clouds (issue 17's pose robustness): per group a table, its spread
+    (best minus worst over the yaws run) and whether it stays within 2 points of its best, and one figure."""
+    groups = yaw_groups(rows)
+    if not groups:
+        return
+    doc.h(2, "Pose robustness: accuracy against yaw")
+    doc.p("Every test cloud turned about the vertical axis by the yaw before it is rendered and cut (the bank "
+          "unchanged: at 45 deg the views land on the bank's views again). Flat: every yaw within 2 points of the "
+          "best, in both numbers.")
+    for label, g in groups.items():
+        doc.h(3, label)
+        doc.table(["yaw (deg)", "Cat. (%)", "Segm. (%)", "clouds", "time per cloud (s)", "status"],
+                  [[f"{r.yaw_deg:g}", fmt_acc(r.stats["cat_acc"]), fmt_acc(r.stats["seg_acc"]),
+                    str(r.stats["n_clouds"]), fmt_time(r.stats["time_per_cloud_s"]), r.status()] for r in g])
+        spread = {}
+        for m in ("cat_acc", "seg_acc"):
+            v = [r.stats[m] for r in g if r.stats[m] is not None]
+            spread[m] = max(v) - min(v) if v else None
+        if None not in spread.values():
+            yaws = ", ".join(f"{r.yaw_deg:g}" for r in g)
+            flat = all(v <= 2.0 for v in spread.values())
+            doc.p(f"Spread over the yaws run ({yaws} deg): Cat. {spread['cat_acc']:.2f}, Segm. "
+                  f"{spread['seg_acc']:.2f} points: {'flat' if flat else 'not flat'} within 2 points.")
+    slug = "figures/yaw_curves.png"
+    doc.images([figure(slug, fig_yaw(groups), "Accuracy against the yaw of the test clouds (band: 2 points below "
+                                               "each line's best)")])
