@@ -292,14 +292,19 @@ def test_report_named_mode_and_yaw_curve(tmp_path):
     root = tmp_path / "runs"
     make_run(root, "paper", table="III")
     named = {"beyond_paper": {"yaw_search_deg": [0.0, 9.0, 18.0]}, "mode": "clean", "categorize": "eq4"}
-    make_run(root, "named", table="III", **named)
+    make_run(root, "named", table="III", examples=True, **named)
     for yaw, k in ((0.0, 100), (20.0, 95), (40.0, 99)):
         make_run(root, f"yaw{yaw:g}", table="yaw", folds=_one_rep(k), **named,
                  protocol={"folds": 2, "repetitions": 1, "seeds": [0], "yaw_deg": yaw})
     out = tmp_path / "r"
-    assert main(["report", str(root), "--out", str(out), "--examples-per-category", "0"]) == 0
+    assert main(["report", str(root), "--out", str(out)]) == 0
     md = (out / "report.md").read_text()
     head = md.split("## At a glance")[1].split("\n## ")[0]
+    worst = md.split("## Named mode: worst and best clouds")[1].split("\n## ")[0]
+    assert "Chosen among the 2 clouds of the first repetition whose labels were saved" in worst
+    assert "| worst | B_1 | B | A | 0.00 |" in worst and "| worst | A_1 | A | A | 90.00 |" in worst   # B_1: wrong kind
+    assert (out / "figures" / "examples" / next((out / "figures" / "examples").glob("*clean*")).name / "worst.png"
+            ).is_file()
     assert "| Table III, psb2, BiSH-PA (fidelity) | 75.00 |" in head
     assert ("| Table III, psb2, BiSH-PA (named mode: clean, eq4, yaw search 0-18 deg (3 turns)) | 75.00 | 71.42 |"
             in head)

@@ -55,6 +55,7 @@ from bishtorch.eval.report.sections import (
     _table3,
     _training_curves,
     _trials,
+    _worst_best,
     _write_bytes,
     _yaw_curves,
     read_fidelity_gap,
@@ -165,6 +166,8 @@ def write_report(run_dirs: Sequence[str | Path], out_dir: str | Path = DEFAULT_O
               f"{fmt_time(r['std_s'])} s ({t4.get('title', '')}).")
 
     _yaw_curves(doc, rows, figure)
+    if examples_per_category > 0:
+        _worst_best(doc, rows, figure)
     if trials is not None:
         _trials(doc, trials_summary, trials, paper, figure)
     if selection is not None:

@@ -5,6 +5,8 @@ import re
 import time
 from pathlib import Path
 
+import numpy as np
+
 from bishtorch.eval.report.collect import (
     _NA,
     _VARIANT,
@@ -23,7 +25,7 @@ from bishtorch.eval.report.collect import (
     fmt_time,
 )
 from bishtorch.eval.report.document import Doc
-from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_headline, fig_yaw
+from bishtorch.eval.report.figures import _paper_fig11, fig_completeness, fig_examples, fig_headline, fig_yaw
 from bishtorch.eval.summary import RunFormatError
 from bishtorch.provenance import read_json, write_bytes
 
@@ -596,3 +598,54 @@ def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
     slug = "figures/yaw_curves.png"
     doc.images([figure(slug, fig_yaw(groups), "Accuracy against the yaw of the test clouds (band: 2 points below "
                                                "each line's best)")])
+
+
+def worst_best(row: Row, n: int = 3) -> tuple[list[dict], list[dict], int]:
+    """``(worst, best, saved)``: of the clouds of the first repetition whose labels were saved (``examples/``),
+    the ``n`` with the lowest and the highest point accuracy (a cloud put in another category counts 0: it is
+    segmented with that category's labels), each ``{"name", "category", "predicted", "acc", "run_dir"}``;
+    ``saved``: how many clouds there were to choose from."""
+    from bishtorch.eval.summary import _read_fold
+
+    pool = []
+    for run in row.runs:
+        run_dir = Path(run["run_dir"])
+        saved = {p.stem for p in (run_dir / "examples").glob("*.npz")}
+        for path in sorted((run_dir / "folds").glob("r00_f*.json")):
+            for c in _read_fold(path)["clouds"]:
+                if c["name"] in saved and c["num_points"]:
+                    right = c["predicted"] == c["category"]
+                    pool.append({"name": c["name"], "category": c["category"], "predicted": c["predicted"],
+                                 "acc": 100.0 * c["num_correct"] / c["num_points"] if right else 0.0,
+                                 "run_dir": run_dir})
+    pool.sort(key=lambda c: (c["acc"], c["name"]))
+    return pool[:n], pool[::-1][:n] if len(pool) > n else [], len(pool)
+
+
+def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
+    """The worst and the best clouds of each named mode (rows beyond the paper): a table and their pictures
+    (PSB pictures: linked, not embedded)."""
+    named = [r for r in rows if r.variant.get("beyond") and r.carried is None and not r.scan and r.yaw_deg is None]
+    picked = [(r, *worst_best(r, n)) for r in named]
+    picked = [p for p in picked if p[3]]
+    if not picked:
+        return
+    doc.h(2, "Named mode: worst and best clouds")
+    for r, worst, best, saved in picked:
+        doc.h(3, r.label)
+        doc.p(f"Chosen among the {saved} clouds of the first repetition whose labels were saved "
+              f"(`protocol.examples_per_category`); point accuracy, 0 for a cloud put in another category.")
+        doc.table(["", "cloud", "category", "predicted", "Segm. (%)"],
+                  [[kind, c["name"], c["category"], c["predicted"], fmt_acc(c["acc"])]
+                   for kind, cs in (("worst", worst), ("best", best)) for c in cs])
+        images = []
+        for kind, cs in (("worst", worst), ("best", best)):
+            exs = []
+            for c in cs:
+                with np.load(c["run_dir"] / "examples" / f"{c['name']}.npz", allow_pickle=False) as z:
+                    ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "predicted")}
+                exs.append((c["name"], ex))
+            if exs:
+                images.append(figure(f"figures/examples/{r.slug}/{kind}.png", fig_examples(exs),
+                                     f"{r.label}: the {kind} {len(exs)}, ground truth | ours", embed=False))
+        doc.images(images)
