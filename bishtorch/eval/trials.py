@@ -65,6 +65,7 @@ from bishtorch.perception.occupancy import OccupancyCfg, build_occupancy
 from bishtorch.perception.stages import fuse_scan
 from bishtorch.perception.viewpoint_filter import ViewFilterCfg
 from bishtorch.pipeline.segmenter import BishSegmenter, SegmenterCfg
+from bishtorch.plan.budget import BudgetClock
 from bishtorch.provenance import metadata, read_json, write_json
 from bishtorch.scene.noise import NoiseCfg
 from bishtorch.scene.scan import simulate_scan
@@ -125,7 +126,9 @@ class TrialsCfg:
         bank_surfels: surfel sampling of the fallback bank (procedural clouds).
         variants: the variants run (keys of :data:`VARIANTS`, module docstring).
         paper_sampler: the sampling fallback of the paper's pipeline (``filter``, ``no_filter``).
-        plan_budget_s: the planning budget of ``ompl_budget`` and after [s].
+        plan_budget_s: the planning budget of ``ompl_budget`` and after [s]; plan_budget_clock: its clock
+            (``"cpu"``: the process's CPU time, so that the budget buys the same search whatever else the machine
+            runs and the variants stay comparable; ``"wall"``: what a robot would wait; :mod:`bishtorch.plan.budget`).
         look_again: the look-again views; refine: the grasp refinement.
         physics: the MuJoCo check (``None`` = no physics column); a hand up to 5 mm inside the object at the
             start still counts as placed (the grasps come from the fused surface, which lies within a few mm of
@@ -159,6 +162,7 @@ class TrialsCfg:
     variants: tuple[str, ...] = tuple(VARIANTS)
     paper_sampler: Literal["rrt", "ompl"] | None = "rrt"
     plan_budget_s: float = 5.0
+    plan_budget_clock: BudgetClock = "cpu"
     look_again: LookAgainCfg = field(default_factory=LookAgainCfg)
     refine: RefineCfg = field(default_factory=RefineCfg)
     physics: PhysicsCfg | None = field(default_factory=lambda: PhysicsCfg(max_start_penetration=0.005))
@@ -190,7 +194,7 @@ class TrialsCfg:
         plan = self.task.plan
         if variant in ("filter", "no_filter"):
             return replace(self.task, plan=replace(plan, sampler=self.paper_sampler, budget_s=None), refine=None)
-        plan = replace(plan, sampler="ompl", budget_s=self.plan_budget_s)
+        plan = replace(plan, sampler="ompl", budget_s=self.plan_budget_s, budget_clock=self.plan_budget_clock)
         return replace(self.task, plan=plan, refine=self.refine if variant == "refine" else None)
 
     def stages(self, view_filter: bool = True) -> SceneStagesCfg:

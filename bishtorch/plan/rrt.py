@@ -10,13 +10,13 @@ segment is valid) and validated once more as a whole.
 """
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from bishtorch.plan.budget import Deadline
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.validate import densify, path_valid
 
@@ -113,7 +113,7 @@ def _shortcut(model, path: list[np.ndarray], cfg: RRTCfg, rng, dt, dev) -> list[
 
 
 def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RRTCfg = RRTCfg(),
-                deadline: float | None = None) -> Tensor | None:
+                deadline: Deadline | None = None) -> Tensor | None:
     """Plan a collision-free joint path.
 
     Args:
@@ -121,7 +121,8 @@ def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RR
         q_start: ``[6]`` start configuration.
         q_goals: ``[G, 6]`` (or ``[6]``) goal configurations (any one will do).
         cfg: settings.
-        deadline: stop sampling at this :func:`time.perf_counter` time (``None``: only ``cfg.max_iters``).
+        deadline: stop sampling when it passes (:class:`~bishtorch.plan.budget.Deadline`; ``None``: only
+            ``cfg.max_iters``).
 
     Returns:
         ``[N, 6]`` waypoints from ``q_start`` to one of the goals (dtype / device of ``q_start``), validated densely;
@@ -140,7 +141,7 @@ def rrt_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: RR
     a_is_start = True
     path = None
     for _ in range(cfg.max_iters):
-        if deadline is not None and time.perf_counter() >= deadline:
+        if deadline is not None and deadline.passed():
             break
         q_rand = lo + (hi - lo) * rng.random(6)
         i_new, _ = _steer(model, ta, q_rand, cfg.step, cfg.check_step, dt, dev, connect=False)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from bishtorch.plan.budget import BudgetClock, Deadline
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.validate import densify, path_valid
 
@@ -96,7 +97,7 @@ def _motion_validator(ob, si, model: CollisionModel, check_step: float, counts: 
 
 
 def ompl_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: OMPLCfg = OMPLCfg(),
-                 time_limit: float | None = None) -> tuple[Tensor | None, dict]:
+                 time_limit: float | None = None, budget_clock: BudgetClock = "wall") -> tuple[Tensor | None, dict]:
     """Plan a collision-free joint path with OMPL's RRT-Connect.
 
     Args:
@@ -105,6 +106,8 @@ def ompl_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: O
         q_goals: ``[G, 6]`` (or ``[6]``) goal configurations (any one will do; the invalid ones are dropped).
         cfg: settings.
         time_limit: planning time [s] overriding ``cfg.time_limit`` when smaller (the remaining plan budget).
+        budget_clock: the clock of both limits (:mod:`bishtorch.plan.budget`): ``"wall"`` (OMPL's own timer) or
+            ``"cpu"`` (this process's CPU time, through a termination condition OMPL polls).
 
     Returns:
         ``(path, stats)``: ``[N, 6]`` waypoints from ``q_start`` to one of the goals (dtype / device of
@@ -160,11 +163,16 @@ def ompl_connect(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: O
         planner.setRange(cfg.range)
     ss.setPlanner(planner)
     t0 = time.perf_counter()
-    status = ss.solve(float(limit))
+    if budget_clock == "wall":
+        status = ss.solve(float(limit))
+    else:
+        end = Deadline.after(float(limit), budget_clock)
+        status = ss.solve(ob.PlannerTerminationCondition(end.passed))   # polled by the planner, GIL held
     stats["solve_s"] = time.perf_counter() - t0
     stats["status"] = str(status)
     if not ss.haveExactSolutionPath():  # bool(status) is also true for an approximate solution
-        stats["timed_out"] = stats["solve_s"] >= limit * 0.95
+        used = stats["solve_s"] if budget_clock == "wall" else float(limit) - end.left()
+        stats["timed_out"] = used >= limit * 0.95
         return None, stats
     p = ss.getSolutionPath()
     if cfg.simplify:  # OMPL's simplifier (vertex reduction, shortcuts, B-spline smoothing), cut off at the time

@@ -13,8 +13,9 @@ The motion (paper Sec. III-E, with a torch optimiser instead of MoveIt's OMPL) i
   hinge, Adam; else a sampling planner (``PlanCfg.sampler``): OMPL's RRT-Connect (:mod:`bishtorch.plan.sampling`,
   the default) or the hand-written one (:mod:`bishtorch.plan.rrt`).
 
-Planning budget (``PlanCfg.budget_s``, wall-clock seconds per :func:`plan_grasp` call, ``None`` = none): the loop
-over the grasps, the optimiser's iterations and the sampler's time all stop when it is spent, and the result is
+Planning budget (``PlanCfg.budget_s``, seconds per :func:`plan_grasp` call on the clock ``PlanCfg.budget_clock``:
+wall-clock or this process's CPU time, :mod:`bishtorch.plan.budget`; ``None`` = none): the loop over the grasps,
+the optimiser's iterations and the sampler's time all stop when it is spent, and the result is
 :data:`BUDGET_EXHAUSTED` (unless a plan was found first).
 
 Every returned trajectory has passed :func:`~bishtorch.plan.validate.validate_paths` (dense, every joint step at
@@ -30,6 +31,7 @@ from typing import Literal
 import torch
 from torch import Tensor
 
+from bishtorch.plan.budget import BudgetClock, Deadline, clock
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.rrt import RRTCfg, rrt_connect
@@ -88,7 +90,8 @@ class PlanCfg:
             ``"rrt"`` (the hand-written RRT-Connect, :attr:`rrt`) or ``None`` (none).
         ompl: OMPL settings.
         rrt: hand-written RRT-Connect settings; ``None`` also disables the fallback when ``sampler = "rrt"``.
-        budget_s: wall-clock budget of one :func:`plan_grasp` call [s] (module docstring); ``None`` = unlimited.
+        budget_s: budget of one :func:`plan_grasp` call [s] (module docstring); ``None`` = unlimited.
+        budget_clock: the budget's clock: ``"wall"`` or ``"cpu"`` (this process's CPU time, unmoved by other jobs).
         approach_distance: pre-grasp offset behind the grasp along the approach axis [m].
         approach_steps: IK poses on the approach segment (plus the pre-grasp).
         max_joint_jump: largest joint change between neighbouring approach poses [rad].
@@ -102,6 +105,7 @@ class PlanCfg:
     ompl: OMPLCfg = field(default_factory=OMPLCfg)
     rrt: RRTCfg | None = field(default_factory=RRTCfg)
     budget_s: float | None = None
+    budget_clock: BudgetClock = "wall"
     approach_distance: float = 0.10
     approach_steps: int = 10
     max_joint_jump: float = 0.2
@@ -113,6 +117,7 @@ class PlanCfg:
             raise ValueError(f"sampler must be 'ompl', 'rrt' or None, not {self.sampler!r}")
         if self.budget_s is not None and not self.budget_s > 0:
             raise ValueError(f"budget_s must be positive or None, not {self.budget_s}")
+        clock(self.budget_clock)                                   # a ValueError naming the value
 
 
 @dataclass
@@ -166,11 +171,11 @@ def _trajectory_cost(model: CollisionModel, q: Tensor, cfg: TrajOptCfg) -> tuple
 
 
 def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: TrajOptCfg = TrajOptCfg(),
-                          check_step: float = math.radians(1.0), deadline: float | None = None
+                          check_step: float = math.radians(1.0), deadline: Deadline | None = None
                           ) -> tuple[Tensor | None, dict]:
     """Optimise ``B`` seeds from ``q_start [6]`` to the goals ``q_goals [G, 6]`` (seed ``b`` ends at goal
     ``b mod G``); return the valid trajectory of lowest cost, ``[W, 6]``, or ``None``; and some statistics
-    (``budget_exhausted``: stopped at ``deadline``, a :func:`time.perf_counter` time, before ``cfg.iters``)."""
+    (``budget_exhausted``: stopped at ``deadline`` before ``cfg.iters``)."""
     dt, dev = model.robot.dtype, model.robot.device
     q0 = q_start.to(dtype=dt, device=dev).reshape(6)
     goals = q_goals.to(dtype=dt, device=dev).reshape(-1, 6)
@@ -187,7 +192,7 @@ def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tenso
     stats = {"iters": 0, "validated": 0, "budget_exhausted": False}
     best = None
     for it in range(cfg.iters + 1):
-        if deadline is not None and time.perf_counter() >= deadline:
+        if deadline is not None and deadline.passed():
             stats["budget_exhausted"] = True
             break
         q = torch.cat([ends0, x, ends1], dim=1)
@@ -211,10 +216,10 @@ def optimize_trajectories(model: CollisionModel, q_start: Tensor, q_goals: Tenso
 
 
 def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg: PlanCfg = PlanCfg(),
-                    deadline: float | None = None) -> tuple[Tensor | None, str, dict]:
+                    deadline: Deadline | None = None) -> tuple[Tensor | None, str, dict]:
     """Transit ``q_start [6]`` -> one of ``q_goals [G, 6]`` (tried in order): straight line, else trajectory
-    optimisation, else the sampler (``cfg.sampler``); the optimiser and the sampler stop at ``deadline`` (a
-    :func:`time.perf_counter` time; ``stats["budget_exhausted"]`` tells). Returns ``(waypoints [N, 6] or None,
+    optimisation, else the sampler (``cfg.sampler``); the optimiser and the sampler stop at ``deadline``
+    (``stats["budget_exhausted"]`` tells). Returns ``(waypoints [N, 6] or None,
     method, statistics)``."""
     dt, dev = model.robot.dtype, model.robot.device
     q0 = q_start.to(dtype=dt, device=dev).reshape(6)
@@ -229,13 +234,14 @@ def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg
     stats["trajopt_s"] = time.perf_counter() - t0
     if path is not None:
         return path, "trajopt", stats
-    left = None if deadline is None else deadline - time.perf_counter()
+    left = None if deadline is None else deadline.left()
     if left is not None and left <= 0:
         stats["budget_exhausted"] = True
         return None, "", stats
     if cfg.sampler == "ompl":
         t0 = time.perf_counter()
-        path, stats["ompl"] = ompl_connect(model, q0, goals, cfg.ompl, time_limit=left)
+        path, stats["ompl"] = ompl_connect(model, q0, goals, cfg.ompl, time_limit=left,
+                                           budget_clock=cfg.budget_clock)
         stats["ompl_s"] = time.perf_counter() - t0
         if path is not None:
             return path, "ompl", stats
@@ -248,7 +254,7 @@ def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg
         stats["rrt_s"] = time.perf_counter() - t0
         if path is not None:
             return path, "rrt_connect", stats
-        if deadline is not None and time.perf_counter() >= deadline:
+        if deadline is not None and deadline.passed():
             stats["budget_exhausted"] = True
     return None, "", stats
 
@@ -275,7 +281,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     grasps = grasps.to(dtype=dt, device=dev).reshape(-1, 4, 4)
     secs: dict = {}
     t0 = time.perf_counter()
-    deadline = None if cfg.budget_s is None else t0 + cfg.budget_s
+    deadline = Deadline.after(cfg.budget_s, cfg.budget_clock)
     if bool(model.in_collision(q0[None])[0]) or not bool(robot.within_limits(q0[None], tol=1e-6)[0]):
         return PlanResult(START_INVALID, seconds={"check_start": time.perf_counter() - t0})
     G, K = grasps.shape[0], cfg.approach_steps + 1
@@ -289,7 +295,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     for g in range(G):
         if not bool(pre.reachable[g]):
             continue
-        if deadline is not None and time.perf_counter() >= deadline:
+        if deadline is not None and deadline.passed():
             exhausted = True
             break
         tried += 1

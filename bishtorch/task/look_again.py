@@ -26,6 +26,7 @@ from torch import Tensor
 
 from bishtorch.perception.next_view import NextViewCfg, unknown_targets, view_candidates, view_scores
 from bishtorch.perception.occupancy import OccupancyGrid
+from bishtorch.plan.budget import Deadline
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.trajopt import plan_joint_path
@@ -220,7 +221,7 @@ def look_again(res: TaskResult, stages: SceneResult, scan: Scan, grid: Occupancy
         path = None
         for k in range(choice.q.shape[0]):
             path, _, _ = plan_joint_path(world, q_moves[-1], choice.q[k:k + 1], cfg.plan,
-                                         None if cfg.plan.budget_s is None else time.perf_counter() + cfg.plan.budget_s)
+                                         Deadline.after(cfg.plan.budget_s, cfg.plan.budget_clock))
             if path is not None:
                 rec["score"] = float(choice.scores[k])
                 break

@@ -12,6 +12,7 @@ import torch
 
 from bishtorch.paths import REPO_ROOT
 from bishtorch.plan import sampling
+from bishtorch.plan.budget import Deadline, clock
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.sampling import OMPLCfg, ompl_connect
 from bishtorch.plan.trajopt import BUDGET_EXHAUSTED, NO_PATH, SUCCESS, PlanCfg, TrajOptCfg, plan_grasp
@@ -102,27 +103,42 @@ class TestPlanGraspSampler:
     def test_bad_settings(self):
         with pytest.raises(ValueError):
             PlanCfg(sampler="prm")
+        with pytest.raises(ValueError, match="budget clock must be 'wall' or 'cpu', not 'gpu'"):
+            PlanCfg(budget_s=1.0, budget_clock="gpu")
         with pytest.raises(ValueError):
             PlanCfg(budget_s=0.0)
+
+
+def test_deadline_clocks():
+    """The CPU clock does not run while the process waits (other jobs' time is not this planner's)."""
+    wall, cpu = Deadline.after(0.05, "wall"), Deadline.after(0.05, "cpu")
+    time.sleep(0.2)
+    assert wall.passed() and wall.left() < 0
+    assert not cpu.passed() and 0 < cpu.left() <= 0.05
+    assert Deadline.after(None) is None
 
 
 class TestBudget:
     # one straight (blocked) seed, validated at iteration 0 and then only at its (huge) last: only the budget stops it
     ENDLESS = TrajOptCfg(iters=10**7, check_every=10**7, num_seeds=1, noise=0.0)
 
-    def test_budget_stops_the_optimiser(self, q0, wall_model):
+    @pytest.mark.parametrize("kind", ["wall", "cpu"])
+    def test_budget_stops_the_optimiser(self, q0, wall_model, kind):
         grasps = torch.stack([down_pose(GOAL), down_pose((0.95, -0.15, 0.12))]).float()
-        t0 = time.perf_counter()
-        res = plan_grasp(wall_model, q0, grasps, PlanCfg(trajopt=self.ENDLESS, budget_s=0.5))
-        wall_s = time.perf_counter() - t0
+        now = clock(kind)
+        t0 = now()
+        res = plan_grasp(wall_model, q0, grasps, PlanCfg(trajopt=self.ENDLESS, budget_s=0.5, budget_clock=kind))
+        wall_s = now() - t0          # on the budget's own clock
         assert res.status == BUDGET_EXHAUSTED and res.q is None and not res.success
         assert res.num_tried == 1  # the second grasp was not started
         assert res.seconds["trajopt_0"]["budget_exhausted"] and res.seconds["budget_s"] == 0.5
         # what the budget cannot cut: the batched IK up front, one grasp's approach and one optimiser step
         assert wall_s < 0.5 + res.seconds["ik"] + res.seconds["approach_0"] + 2.0
 
-    def test_budget_cuts_the_sampler(self, q0, wall_model, monkeypatch):
-        """With every edge rejected OMPL could search for its whole 30 s: the budget stops it at ~1 s."""
+    @pytest.mark.parametrize("kind", ["wall", "cpu"])
+    def test_budget_cuts_the_sampler(self, q0, wall_model, monkeypatch, kind):
+        """With every edge rejected OMPL could search for its whole 30 s: the budget stops it at ~1 s (on the CPU
+        clock through a termination condition OMPL polls)."""
         real = sampling._motion_validator
 
         def reject_all(ob, si, model, check_step, counts):
@@ -134,10 +150,11 @@ class TestBudget:
             return Never(si) if real is not None else None
 
         monkeypatch.setattr(sampling, "_motion_validator", reject_all)
-        cfg = PlanCfg(trajopt=NO_TRAJOPT, budget_s=1.0, ompl=OMPLCfg(time_limit=30.0))
-        t0 = time.perf_counter()
+        cfg = PlanCfg(trajopt=NO_TRAJOPT, budget_s=1.0, ompl=OMPLCfg(time_limit=30.0), budget_clock=kind)
+        now = clock(kind)
+        t0 = now()
         res = plan_grasp(wall_model, q0, down_pose(GOAL).float(), cfg)
-        wall_s = time.perf_counter() - t0
+        wall_s = now() - t0
         assert res.status == BUDGET_EXHAUSTED and res.q is None
         assert res.seconds["ompl_0"]["timed_out"] and res.seconds["ompl_0"]["motions"] > 0
         assert wall_s < 1.0 + res.seconds["ik"] + res.seconds["approach_0"] + 2.0
