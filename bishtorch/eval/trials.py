@@ -452,7 +452,8 @@ def run_trials(cfg: TrialsCfg) -> dict:
     summary["cfg_key"], summary["ran"], summary["skipped"] = key, len(todo), len(specs) - len(todo)
     summary["setup"] = {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
                         "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
-                        "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps}
+                        "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps,
+                        "plan_budget_s": cfg.plan_budget_s, "plan_budget_clock": cfg.plan_budget_clock}
     write_json(out / "summary.json", summary)
     return summary
 
@@ -485,7 +486,8 @@ def summarize(out: str | Path, indices: list[int] | None = None, key: str | None
         cause for a planned grasp, else the task's cause), "plan_status": {variant: {level: {status: n}}} (the
         motion-planning failures), "look_again": {variant: {level: {...}}}, "refine": {variant: {level: {...}}},
         "times": {phase: {mean_s, std_s, n}} (``filter`` runs), "times_all": (all runs), "times_by_variant":
-        {variant: {phase: {mean_s, std_s, n, median_s, max_s}}}, "bank_source", "parts"}``.
+        {variant: {phase: {mean_s, std_s, n, median_s, max_s}}}, "bank_source", "parts", "trial_seconds": wall
+        time of a whole trial (every level and variant) {mean_s, std_s, n, median_s, max_s}}``.
     """
     out = Path(out)
     files = sorted((out / "trials").glob("trial_*.json"))
@@ -576,4 +578,6 @@ def summarize(out: str | Path, indices: list[int] | None = None, key: str | None
             "times_by_variant": {v: {p: ext(x) for p, x in d.items()} for v, d in by_variant.items()},
             "bank_source": sorted({r.get("bank_source", "") for r in recs}),
             "parts": {r["spec"]["category"]: r["spec"]["part"] for r in recs},
+            "trial_seconds": ext([float(r["seconds"]["total"]) for r in recs if "total" in r.get("seconds", {})]),
+            "devices": sorted({str((r.get("meta") or {}).get("device_name", "unknown")) for r in recs}),
             "label_names": {c: list(CATEGORIES[c]) for c in CATEGORIES}}

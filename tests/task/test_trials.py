@@ -16,6 +16,7 @@ from bishtorch.perception.occupancy import OccupancyCfg
 from bishtorch.pipeline.bank import BankCfg
 from bishtorch.pipeline.render import RenderCfg
 from bishtorch.pipeline.segmenter import SegmenterCfg
+from bishtorch.provenance import read_json
 from bishtorch.scene.scan_path import ScanPathCfg
 from bishtorch.sensor.camera import CameraCfg
 from bishtorch.structures import LabeledMesh
@@ -73,7 +74,10 @@ def test_two_tiny_trials_and_resume(tmp_path):
     assert (tmp_path / "summary.json").is_file()
     assert s["setup"] == {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
                           "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
-                          "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps}
+                          "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps,
+                          "plan_budget_s": 5.0, "plan_budget_clock": "cpu"}
+    assert s["trial_seconds"]["n"] == 2 and 0 < s["trial_seconds"]["median_s"] <= s["trial_seconds"]["max_s"]
+    assert s["devices"] == [read_json(files[0])["meta"]["device_name"]]
     # resume: nothing is rerun, the files are untouched, the summary is the same
     stamps = [f.stat().st_mtime_ns for f in files]
     s2 = run_trials(cfg)

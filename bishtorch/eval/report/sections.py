@@ -352,7 +352,15 @@ def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> No
           + ("" if "setup" not in s else
              f" Camera {s['setup']['camera']} px, {s['setup']['scan_poses']} scan poses, R_octree "
              f"{100 * s['setup']['r_octree_m']:g} cm, up to {s['setup']['max_grasps']} candidates tried in score "
-             "order (each also turned half a turn about its approach).")
+             "order (each also turned half a turn about its approach)"
+             + ("" if "plan_budget_s" not in s["setup"] else
+                f"; planning budget {s['setup']['plan_budget_s']:g} s per task "
+                + ("of the process's CPU time" if s["setup"]["plan_budget_clock"] == "cpu" else "of wall time"))
+             + ".")
+          + ("" if not (ts := s.get("trial_seconds", {})).get("n") else
+             f" A whole trial (every level and variant) took {ts['median_s']:.0f} s median, "
+             f"{ts['mean_s'] * ts['n'] / 60:.0f} min for all {ts['n']} (wall time; "
+             f"{'; '.join(s.get('devices', [])) or 'device not recorded'}, shared with other jobs).")
           + ("" if not extra else
              " Beyond the paper, on the filter-on segmentation of the same maps and cumulative: "
              + "; ".join(extra) + " (OMPL's RRT-Connect as the sampling fallback and a planning budget per task; "
