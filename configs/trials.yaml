@@ -33,6 +33,7 @@ variants: [filter, no_filter, ompl_budget, look_again, refine]   # the paper's p
 paper_sampler: rrt        # sampling fallback of the paper's pipeline (the hand-written RRT-Connect)
 plan_budget_s: 5.0        # planning budget per task from ompl_budget on [s]
 plan_budget_clock: cpu    # its clock: cpu (this process's CPU time: the same search whatever else runs) | wall
+plan_group: 8             # grasps planned together from ompl_budget on (one transit search to all their pre-grasps)
 look_again:
   max_views: 2            # extra views at most
 physics_decompose: coacd  # non-convex part components -> CoACD's convex pieces (cached); or hull

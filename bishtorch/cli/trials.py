@@ -17,7 +17,7 @@ USAGE = """usage: bishtorch trials [key=value ...]
   bishtorch trials max_trials=2 camera_scale=0.25 scan.poses_per_arc=3 image_size=64 out=/tmp/tr   a tiny run
 Keys: out, categories, trials_per_category, parts, fractions, seed, max_trials, camera_scale, camera.*, scan.*,
       rd_root, rd_fraction, image_size, occupancy.*, task.*, variants, paper_sampler, plan_budget_s,
-      plan_budget_clock, look_again.*, refine.*, physics.*, physics_decompose, threads, progress"""
+      plan_budget_clock, plan_group, look_again.*, refine.*, physics.*, physics_decompose, threads, progress"""
 
 
 def make_cfg(d: dict):

@@ -23,8 +23,9 @@ Variants (:data:`VARIANTS`, each a run of every level; ``TrialsCfg.variants`` pi
 
 - ``filter`` / ``no_filter``: the paper's pipeline with the viewpoint-aware filter on / off (trajectory
   optimisation, then the hand-written RRT-Connect, no budget; Fig. 11's two series);
-- ``ompl_budget``: + OMPL's RRT-Connect as the sampling fallback and a planning budget per task
-  (``plan_budget_s``);
+- ``ompl_budget``: + OMPL's RRT-Connect as the sampling fallback, a planning budget per task (``plan_budget_s``,
+  on the clock ``plan_budget_clock``) and the grasps planned in groups of ``plan_group`` (one transit search to
+  the pre-grasps of all the grasps of a group);
 - ``look_again``: + up to ``look_again.max_views`` extra views (:mod:`bishtorch.task.look_again`; the frames
   are ray-cast from the same scene, with their own noise seed);
 - ``refine``: + grasp refinement through the kinematics when no candidate is reachable
@@ -128,7 +129,9 @@ class TrialsCfg:
         paper_sampler: the sampling fallback of the paper's pipeline (``filter``, ``no_filter``).
         plan_budget_s: the planning budget of ``ompl_budget`` and after [s]; plan_budget_clock: its clock
             (``"cpu"``: the process's CPU time, so that the budget buys the same search whatever else the machine
-            runs and the variants stay comparable; ``"wall"``: what a robot would wait; :mod:`bishtorch.plan.budget`).
+            runs and the variants stay comparable; ``"wall"``: what a robot would wait; :mod:`bishtorch.plan.budget`);
+            plan_group: grasps planned together from ``ompl_budget`` on (``PlanCfg.group``: one transit search to
+            the pre-grasps of ``plan_group`` grasps; the paper's pipeline plans one grasp at a time).
         look_again: the look-again views; refine: the grasp refinement.
         physics: the MuJoCo check (``None`` = no physics column); a hand up to 5 mm inside the object at the
             start still counts as placed (the grasps come from the fused surface, which lies within a few mm of
@@ -163,6 +166,7 @@ class TrialsCfg:
     paper_sampler: Literal["rrt", "ompl"] | None = "rrt"
     plan_budget_s: float = 5.0
     plan_budget_clock: BudgetClock = "cpu"
+    plan_group: int = 8
     look_again: LookAgainCfg = field(default_factory=LookAgainCfg)
     refine: RefineCfg = field(default_factory=RefineCfg)
     physics: PhysicsCfg | None = field(default_factory=lambda: PhysicsCfg(max_start_penetration=0.005))
@@ -176,6 +180,8 @@ class TrialsCfg:
             raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS)}")
         if not self.plan_budget_s > 0:
             raise ValueError(f"plan_budget_s must be positive, got {self.plan_budget_s}")
+        if not (isinstance(self.plan_group, int) and self.plan_group >= 1):
+            raise ValueError(f"plan_group must be an integer >= 1, got {self.plan_group!r}")
         if self.trials_per_category < 1 or not self.categories:
             raise ValueError("need trials_per_category >= 1 and at least one category")
         if len(self.categories) < 2:
@@ -193,8 +199,10 @@ class TrialsCfg:
         """The grasp-and-motion settings of a variant (module docstring)."""
         plan = self.task.plan
         if variant in ("filter", "no_filter"):
-            return replace(self.task, plan=replace(plan, sampler=self.paper_sampler, budget_s=None), refine=None)
-        plan = replace(plan, sampler="ompl", budget_s=self.plan_budget_s, budget_clock=self.plan_budget_clock)
+            return replace(self.task, plan=replace(plan, sampler=self.paper_sampler, budget_s=None, group=1),
+                           refine=None)
+        plan = replace(plan, sampler="ompl", budget_s=self.plan_budget_s, budget_clock=self.plan_budget_clock,
+                       group=self.plan_group)
         return replace(self.task, plan=plan, refine=self.refine if variant == "refine" else None)
 
     def stages(self, view_filter: bool = True) -> SceneStagesCfg:
@@ -453,7 +461,8 @@ def run_trials(cfg: TrialsCfg) -> dict:
     summary["setup"] = {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
                         "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
                         "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps,
-                        "plan_budget_s": cfg.plan_budget_s, "plan_budget_clock": cfg.plan_budget_clock}
+                        "plan_budget_s": cfg.plan_budget_s, "plan_budget_clock": cfg.plan_budget_clock,
+                        "plan_group": cfg.plan_group}
     write_json(out / "summary.json", summary)
     return summary
 

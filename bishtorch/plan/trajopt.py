@@ -96,6 +96,10 @@ class PlanCfg:
         approach_steps: IK poses on the approach segment (plus the pre-grasp).
         max_joint_jump: largest joint change between neighbouring approach poses [rad].
         max_goals: IK solutions of the pre-grasp tried (closest to the start first).
+        group: grasps planned together: their valid pre-grasp configurations are the goals of one transit search
+            (straight lines first, in the grasps' order, then one optimisation and one sampler call for all), so
+            that a hard first grasp does not spend a budget the next ones could use; 1 = one grasp at a time, the
+            paper's order (the first plannable grasp is taken).
         check_step: dense validation resolution (max per-joint step) [rad].
     """
 
@@ -110,6 +114,7 @@ class PlanCfg:
     approach_steps: int = 10
     max_joint_jump: float = 0.2
     max_goals: int = 4
+    group: int = 1
     check_step: float = math.radians(1.0)
 
     def __post_init__(self):
@@ -118,6 +123,8 @@ class PlanCfg:
         if self.budget_s is not None and not self.budget_s > 0:
             raise ValueError(f"budget_s must be positive or None, not {self.budget_s}")
         clock(self.budget_clock)                                   # a ValueError naming the value
+        if not (isinstance(self.group, int) and self.group >= 1):
+            raise ValueError(f"group must be an integer >= 1, not {self.group!r}")
 
 
 @dataclass
@@ -284,7 +291,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     deadline = Deadline.after(cfg.budget_s, cfg.budget_clock)
     if bool(model.in_collision(q0[None])[0]) or not bool(robot.within_limits(q0[None], tol=1e-6)[0]):
         return PlanResult(START_INVALID, seconds={"check_start": time.perf_counter() - t0})
-    G, K = grasps.shape[0], cfg.approach_steps + 1
+    G = grasps.shape[0]
     poses = approach_poses(grasps, cfg.approach_distance, cfg.approach_steps)  # [G, K, 4, 4]
     pre = solve_ik(robot, poses[:, 0], cfg.ik, q_ref=q0)
     secs["ik"] = time.perf_counter() - t0
@@ -292,58 +299,74 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     worst = 0
     exhausted = False
     tried = 0
-    for g in range(G):
-        if not bool(pre.reachable[g]):
-            continue
-        if deadline is not None and deadline.passed():
-            exhausted = True
-            break
-        tried += 1
-        t1 = time.perf_counter()
-        sols = pre.q[g][pre.converged[g]]
-        sols = sols[(sols - q0).norm(dim=1).argsort()]
-        sols = _unique(sols)[:cfg.max_goals]
-        free = ~model.in_collision(sols)
-        if not bool(free.any()):
-            worst = max(worst, 1)
-            continue
-        sols = sols[free]
-        # approach: all later poses solved from each pre-grasp solution in one batch
-        n = sols.shape[0]
-        targets = poses[g, 1:].repeat(n, 1, 1)  # [n*(K-1), 4, 4]
-        seeds = sols.repeat_interleave(K - 1, 0)[:, None]  # [n*(K-1), 1, 6]
-        app = solve_ik(robot, targets, cfg.ik, seeds=seeds)
-        qa = torch.cat([sols[:, None], app.q[:, 0].reshape(n, K - 1, 6)], 1)  # [n, K, 6]
-        conv = app.converged[:, 0].reshape(n, K - 1).all(1)
-        cont = (qa[:, 1:] - qa[:, :-1]).abs().amax((1, 2)) <= cfg.max_joint_jump
-        good = conv & cont
-        if not bool(good.any()):  # the grasp itself (or a continuous approach to it) is out of reach
-            continue
-        ok = validate_paths(model, [qa[i] for i in torch.nonzero(good).flatten()], cfg.check_step)
-        idx = torch.nonzero(good).flatten()[ok]
-        secs[f"approach_{g}"] = time.perf_counter() - t1
-        if idx.numel() == 0:
-            worst = max(worst, 2)
-            continue
-        t1 = time.perf_counter()
-        path, method, stats = plan_joint_path(model, q0, qa[idx, 0], cfg, deadline)
-        secs[f"transit_{g}"] = time.perf_counter() - t1
-        secs.update({f"{k}_{g}": v for k, v in stats.items()})
-        if path is None:
+    order = [g for g in range(G) if bool(pre.reachable[g])]
+    for c0 in range(0, len(order), cfg.group):
+        approaches, owners = [], []              # per grasp of the group: its valid approaches [n, K, 6]
+        for g in order[c0:c0 + cfg.group]:
+            if deadline is not None and deadline.passed():
+                exhausted = True
+                break
+            tried += 1
+            t1 = time.perf_counter()
+            qa, failed = _approaches(model, robot, q0, pre.q[g][pre.converged[g]], poses[g], cfg)
+            secs[f"approach_{g}"] = time.perf_counter() - t1
+            worst = max(worst, failed)
+            if qa is not None:
+                approaches.append(qa)
+                owners += [g] * qa.shape[0]
+        if approaches:
+            qa = torch.cat(approaches)                                  # [M, K, 6], grasps in the given order
+            g_key = owners[0] if cfg.group == 1 else f"{owners[0]}-{owners[-1]}"
+            t1 = time.perf_counter()
+            path, method, stats = plan_joint_path(model, q0, qa[:, 0], cfg, deadline)
+            secs[f"transit_{g_key}"] = time.perf_counter() - t1
+            secs.update({f"{k}_{g_key}": v for k, v in stats.items()})
+            if path is not None:
+                i_goal = int(((qa[:, 0] - path[-1]).norm(dim=1)).argmin())
+                q = torch.cat([path, qa[i_goal, 1:]])
+                secs["total"] = time.perf_counter() - t0
+                return PlanResult(SUCCESS, q.to(q_start.dtype), path.shape[0] - 1, method, owners[i_goal], secs,
+                                  tried)
             worst = 3
             if stats.get("budget_exhausted"):
                 exhausted = True
-                break
-            continue
-        i_goal = int(((qa[idx, 0] - path[-1]).norm(dim=1)).argmin())
-        approach = qa[idx[i_goal]]
-        q = torch.cat([path, approach[1:]])
-        secs["total"] = time.perf_counter() - t0
-        return PlanResult(SUCCESS, q.to(q_start.dtype), path.shape[0] - 1, method, g, secs, tried)
+        if exhausted:
+            break
     secs["total"] = time.perf_counter() - t0
     if exhausted:
         secs["budget_s"] = cfg.budget_s
     return PlanResult(BUDGET_EXHAUSTED if exhausted else rank[worst], seconds=secs, num_tried=tried)
+
+
+def _approaches(model: CollisionModel, robot, q0: Tensor, sols: Tensor, poses: Tensor, cfg: PlanCfg
+                ) -> tuple[Tensor | None, int]:
+    """The valid approaches of one grasp: ``([n, K, 6] or None, failure rank)`` from its converged pre-grasp IK
+    solutions ``sols [S, 6]`` and its approach poses ``poses [K, 4, 4]`` (pre-grasp first); the rank is 1 when every
+    pre-grasp solution collides, 0 when no continuous approach converges, 2 when every approach is blocked."""
+    K = poses.shape[0]
+    sols = sols[(sols - q0).norm(dim=1).argsort()]
+    sols = _unique(sols)[:cfg.max_goals]
+    free = ~model.in_collision(sols)
+    if not bool(free.any()):
+        return None, 1
+    sols = sols[free]
+    # approach: all later poses solved from each pre-grasp solution in one batch
+    n = sols.shape[0]
+    targets = poses[1:].repeat(n, 1, 1)  # [n*(K-1), 4, 4]
+    seeds = sols.repeat_interleave(K - 1, 0)[:, None]  # [n*(K-1), 1, 6]
+    app = solve_ik(robot, targets, cfg.ik, seeds=seeds)
+    qa = torch.cat([sols[:, None], app.q[:, 0].reshape(n, K - 1, 6)], 1)  # [n, K, 6]
+    conv = app.converged[:, 0].reshape(n, K - 1).all(1)
+    cont = (qa[:, 1:] - qa[:, :-1]).abs().amax((1, 2)) <= cfg.max_joint_jump
+    good = conv & cont
+    if not bool(good.any()):  # the grasp itself (or a continuous approach to it) is out of reach
+        return None, 0
+    idx = torch.nonzero(good).flatten()
+    ok = validate_paths(model, [qa[i] for i in idx], cfg.check_step)
+    idx = idx[ok]
+    if idx.numel() == 0:
+        return None, 2
+    return qa[idx], 0
 
 
 class _Adam:

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 import torch
@@ -164,3 +165,30 @@ class TestBudget:
         res = plan_grasp(wall_model, q0, down_pose(GOAL).float(), cfg)
         assert res.status == SUCCESS and res.method == "ompl" and res.num_tried == 1
         _assert_collision_free(wall_model, res.q)
+
+
+class TestGroup:
+    """``PlanCfg.group``: the grasps of a group share one transit search, so a hard first grasp does not spend the
+    budget a later one could use; one at a time (``group=1``) is the paper's order."""
+
+    FREE = (0.95, 0.3, 0.12)            # on the scan end's side of the wall: a straight transit
+
+    def test_group_reaches_the_easy_grasp_within_the_budget(self, q0, wall_model):
+        grasps = torch.stack([down_pose(GOAL), down_pose(self.FREE)]).float()
+        one = PlanCfg(trajopt=TestBudget.ENDLESS, budget_s=0.5, sampler=None)
+        res = plan_grasp(wall_model, q0, grasps, one)
+        assert res.status == BUDGET_EXHAUSTED and res.num_tried == 1       # stuck optimising the first grasp
+        res = plan_grasp(wall_model, q0, grasps, replace(one, group=2))
+        assert res.success and res.grasp_index == 1 and res.method == "straight" and res.num_tried == 2
+        _assert_collision_free(wall_model, res.q)
+
+    def test_group_keeps_the_order_when_both_are_easy(self, robot, q0):
+        free = model_for(robot, box_grid())
+        grasps = torch.stack([down_pose(self.FREE), down_pose(GOAL)]).float()
+        for group in (1, 2, 5):
+            res = plan_grasp(free, q0, grasps, PlanCfg(group=group))
+            assert res.success and res.grasp_index == 0 and res.method == "straight"
+
+    def test_group_setting(self):
+        with pytest.raises(ValueError, match="group must be an integer >= 1, not 0"):
+            PlanCfg(group=0)

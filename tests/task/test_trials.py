@@ -75,7 +75,7 @@ def test_two_tiny_trials_and_resume(tmp_path):
     assert s["setup"] == {"camera": f"{cfg.camera.width} x {cfg.camera.height}",
                           "scan_poses": cfg.scan.poses_per_arc * len(cfg.scan.elevations_deg),
                           "r_octree_m": cfg.occupancy.resolution, "max_grasps": cfg.task.max_grasps,
-                          "plan_budget_s": 5.0, "plan_budget_clock": "cpu"}
+                          "plan_budget_s": 5.0, "plan_budget_clock": "cpu", "plan_group": 8}
     assert s["trial_seconds"]["n"] == 2 and 0 < s["trial_seconds"]["median_s"] <= s["trial_seconds"]["max_s"]
     assert s["devices"] == [read_json(files[0])["meta"]["device_name"]]
     # resume: nothing is rerun, the files are untouched, the summary is the same
@@ -97,6 +97,9 @@ def test_variant_settings():
     assert paper.plan.sampler == "rrt" and paper.plan.budget_s is None and paper.refine is None
     assert cfg.task_cfg("ompl_budget").plan.sampler == "ompl" and cfg.task_cfg("look_again").refine is None
     assert added.plan.budget_s == cfg.plan_budget_s and added.refine == cfg.refine
+    assert (paper.plan.group, added.plan.group, added.plan.budget_clock) == (1, 8, "cpu")
+    with pytest.raises(ValueError, match="plan_group must be an integer >= 1"):
+        TrialsCfg(plan_group=0)
     with pytest.raises(ValueError, match="unknown variants"):
         TrialsCfg(variants=("filter", "teleport"))
 

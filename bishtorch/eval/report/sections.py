@@ -355,7 +355,9 @@ def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> No
              "order (each also turned half a turn about its approach)"
              + ("" if "plan_budget_s" not in s["setup"] else
                 f"; planning budget {s['setup']['plan_budget_s']:g} s per task "
-                + ("of the process's CPU time" if s["setup"]["plan_budget_clock"] == "cpu" else "of wall time"))
+                + ("of the process's CPU time" if s["setup"]["plan_budget_clock"] == "cpu" else "of wall time")
+                + ("" if "plan_group" not in s["setup"] else
+                   f", grasps planned in groups of {s['setup']['plan_group']}"))
              + ".")
           + ("" if not (ts := s.get("trial_seconds", {})).get("n") else
              f" A whole trial (every level and variant) took {ts['median_s']:.0f} s median, "
