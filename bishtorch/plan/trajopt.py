@@ -269,6 +269,10 @@ def plan_joint_path(model: CollisionModel, q_start: Tensor, q_goals: Tensor, cfg
 def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: PlanCfg = PlanCfg()) -> PlanResult:
     """Reach the first plannable grasp of ``grasps`` (in the given order, e.g. decreasing score; paper Sec. III-E).
 
+    With ``cfg.group > 1`` the grasps are taken ``group`` at a time: the first of a group with a straight transit,
+    else the one the group's optimisation or sampler reaches first; the paper's one-at-a-time order is
+    ``group = 1``.
+
     Args:
         model: collision model (robot + world, with the target object's voxels cleared).
         q_start: ``[6]`` current configuration (the end of the scan path).
