@@ -12,7 +12,9 @@ occupancy grid, segments the map and runs :func:`~bishtorch.task.grasping.grasp_
 When to look again is decided from the pipeline's own view only (:func:`look_again_reason`, never the ground
 truth): no cluster categorized as the category, no point labelled with the part, no grasp candidate on it, or no
 reachable grasp while the same grasps plan in the optimistic world where unknown voxels are free (the grasps are
-blocked only by unknown space; ``check_unknown``). When no candidate view is reachable the result's cause is
+blocked only by unknown space; ``check_unknown``); in that case the views are scored on the unknown voxels that
+optimistic plan's arm runs through (:func:`blocking_unknown`), elsewhere on those around the target. When no
+candidate view is reachable the result's cause is
 :data:`~bishtorch.task.grasping.NO_VIEW` (the cause before is kept in ``evaluation["look_again"]``), never an
 exception.
 """
@@ -38,7 +40,8 @@ from bishtorch.task.grasping import NO_VIEW, NOT_OBSERVED, TaskResult, grasp_tas
 from bishtorch.task.settings import TaskCfg
 from bishtorch.task.world import collision_world
 
-__all__ = ["LookAgainCfg", "ViewChoice", "choose_views", "look_again", "look_again_reason", "region_of_interest"]
+__all__ = ["LookAgainCfg", "ViewChoice", "blocking_unknown", "choose_views", "look_again", "look_again_reason",
+           "region_of_interest"]
 
 TARGET_NOT_FOUND = "no cluster categorized as the category"
 PART_NOT_FOUND = "no point labelled with the part"
@@ -59,6 +62,9 @@ class LookAgainCfg:
         check_unknown: for a motion-planning failure, look again only when the grasps plan with unknown voxels
             free (module docstring).
         check_budget_s: planning budget of that optimistic test [s].
+        target_blockers: when the optimistic test plans, the views are scored on the unknown voxels its
+            trajectory runs through (:func:`blocking_unknown`), not on those around the target: the space that
+            blocks the grasp may lie along the arm, outside the target's box.
     """
 
     max_views: int = 2
@@ -68,6 +74,7 @@ class LookAgainCfg:
     ik: IKCfg = field(default_factory=lambda: IKCfg(frame="camera_optical", num_seeds=6, iters=40))
     check_unknown: bool = True
     check_budget_s: float = 3.0
+    target_blockers: bool = True
 
     def __post_init__(self):
         if self.max_views < 0 or self.top_k < 1 or self.check_budget_s <= 0:
@@ -109,12 +116,15 @@ def region_of_interest(stages: SceneResult, res: TaskResult, margin: float) -> t
 
 
 def choose_views(grid: OccupancyGrid, model: CollisionModel, q_start: Tensor, lo: Tensor, hi: Tensor,
-                 cam: CameraCfg, cfg: LookAgainCfg = LookAgainCfg(), z_min: float | None = None) -> ViewChoice:
+                 cam: CameraCfg, cfg: LookAgainCfg = LookAgainCfg(), z_min: float | None = None,
+                 targets: Tensor | None = None) -> ViewChoice:
     """Score the candidate views of the box ``lo .. hi`` and keep the reachable ones of the best ``top_k``, best
-    first (module docstring). ``q_start [6]``: the IK's reference (the current configuration)."""
+    first (module docstring). ``q_start [6]``: the IK's reference (the current configuration). ``targets [U, 3]``:
+    the unknown voxels to see (default: those of the box, :func:`~bishtorch.perception.next_view.unknown_targets`)."""
     t0 = time.perf_counter()
     robot: Robot = model.robot
-    targets = unknown_targets(grid, lo, hi, z_min, cfg.views.max_targets)
+    if targets is None:
+        targets = unknown_targets(grid, lo, hi, z_min, cfg.views.max_targets)
     centre = ((lo + hi) / 2).to(grid.dtype)
     poses = view_candidates(centre.to(grid.device), cfg.views)
     scores = view_scores(grid, poses, targets.to(poses), cam, cfg.views)
@@ -134,6 +144,28 @@ def choose_views(grid: OccupancyGrid, model: CollisionModel, q_start: Tensor, lo
                      len(targets), best, 0.0)
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def blocking_unknown(grid: OccupancyGrid, model: CollisionModel, trajectory: Tensor, max_targets: int,
+                     step: float) -> Tensor:
+    """``[B, 3]`` centres of the UNKNOWN voxels that the robot's collision spheres overlap along ``trajectory
+    [N, 6]`` (densified to ``step`` rad): the unknown space that blocks a plan found with unknown space free; at
+    most ``max_targets`` (an even stride); the grid's dtype / device."""
+    from bishtorch.perception.occupancy import UNKNOWN
+    from bishtorch.plan.validate import densify
+
+    q = densify(trajectory.to(dtype=model.robot.dtype, device=model.robot.device), step)
+    c = model.sphere_centers(q).reshape(-1, 3).to(grid.dtype)                      # [N*K, 3]
+    r = (model.radii + model.voxel_radius).to(grid.dtype).repeat(q.shape[0])        # [N*K]
+    unk = grid.centers()[grid.states() == UNKNOWN]                                  # [U, 3]
+    hit = torch.zeros(unk.shape[0], dtype=torch.bool, device=unk.device)
+    for i in range(0, c.shape[0], 512):                                            # [U, 512] distances per step
+        d = torch.cdist(unk, c[i:i + 512].to(unk.device))
+        hit |= (d <= r[i:i + 512].to(unk.device)).any(1)
+    pts = unk[hit]
+    if pts.shape[0] > max_targets:
+        pts = pts[torch.linspace(0, pts.shape[0] - 1, max_targets, device=pts.device).round().long()]
+    return pts
 
 
 def look_again_reason(res: TaskResult) -> str:
@@ -206,6 +238,11 @@ def look_again(res: TaskResult, stages: SceneResult, scan: Scan, grid: Occupancy
         t = time.perf_counter()
         plane = stages.segmentation.plane if stages.segmentation is not None else None
         world = collision_world(grid, robot, None, q_moves, cfg, plane, stages.surfels.points)
+        targets = None
+        if why == BLOCKED and la.check_unknown and la.target_blockers and probe.trajectory is not None:
+            targets = blocking_unknown(grid, world, probe.trajectory, la.views.max_targets, cfg.plan.check_step)
+            rec["blockers"] = int(targets.shape[0])
+            targets = targets if targets.shape[0] else None
         roi = region_of_interest(stages, res, la.views.margin)
         if roi is None:
             c = grid.centers().reshape(-1, 3)
@@ -215,7 +252,9 @@ def look_again(res: TaskResult, stages: SceneResult, scan: Scan, grid: Occupancy
             pl = plane.double()
             centre = (roi[0] + roi[1]).double() / 2
             z_min = float(-(pl[3] + pl[0] * centre[0] + pl[1] * centre[1]) / pl[2]) + grid.cfg.resolution / 2
-        choice = choose_views(grid, world, q_moves[-1], roi[0], roi[1], cam, la, z_min)
+        if targets is not None:                  # look at the blockers: their box, grown by the margin
+            roi = (targets.amin(0) - la.views.margin, targets.amax(0) + la.views.margin)
+        choice = choose_views(grid, world, q_moves[-1], roi[0], roi[1], cam, la, z_min, targets)
         rec.update({"choose_s": choice.seconds, "candidates": choice.candidates, "targets": choice.targets,
                     "best_score": choice.best_score, "reachable": int(choice.q.shape[0])})
         path = None

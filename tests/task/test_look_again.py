@@ -139,3 +139,43 @@ def test_region_of_interest_is_the_target_clusters_box():
     torch.testing.assert_close(lo, torch.zeros(3))
     torch.testing.assert_close(hi, torch.tensor([1.2, 1.1, 0.3]))
     assert region_of_interest(NS(segmentation=None), res, 0.1) is None
+
+
+def test_blocking_unknown_is_what_the_arm_runs_through(robot):
+    """The unknown voxels a trajectory's spheres overlap, against a brute-force check of every voxel; an unknown
+    box off the path gives none."""
+    from bishtorch.perception.occupancy import UNKNOWN
+    from bishtorch.plan.validate import densify
+    from bishtorch.task.look_again import blocking_unknown
+    from bishtorch.testing.scenes.plan import Q_SCAN_END, box_grid, model_for
+
+    q0 = torch.as_tensor(Q_SCAN_END, dtype=torch.float32)
+    q1 = q0 + torch.tensor([0.2, 0.4, 0.3, 0.0, 0.2, 0.0])
+    traj = torch.stack([q0, q1])
+    on = robot.frame_pose(((q0 + q1) / 2)[None], "grasp_frame")[0, :3, 3].double()  # the hand mid-way
+    box = (tuple((on - 0.05).tolist()), tuple((on + 0.05).tolist()))
+    off = ((1.2, -0.6, 0.05), (1.3, -0.5, 0.15))
+    grid = box_grid(unknown=[box, off])
+    model = model_for(robot, box_grid())
+    got = blocking_unknown(grid, model, traj, 10**6, 0.02)
+    # brute force: every unknown voxel against every sphere of every densified configuration
+    q = densify(traj, 0.02)
+    c, r = model.sphere_centers(q).reshape(-1, 3).double(), (model.radii + model.voxel_radius).double().repeat(len(q))
+    unk = grid.centers()[grid.states() == UNKNOWN]
+    want = unk[torch.tensor([bool(((c - u).norm(dim=1) <= r).any()) for u in unk])]
+    assert got.shape[0] > 0 and torch.equal(got, want)
+    lo, hi = torch.tensor(box[0]) - 0.03, torch.tensor(box[1]) + 0.03
+    assert bool(((got >= lo) & (got <= hi)).all(1).all())                     # from the box on the path only
+    assert blocking_unknown(grid, model, traj, 5, 0.02).shape[0] == 5          # at most max_targets
+    assert blocking_unknown(box_grid(unknown=[off]), model, traj, 10**6, 0.02).shape[0] == 0
+
+
+def test_views_scored_on_the_blockers(partial, robot):
+    """Blocked only by unknown space: the views are scored on the unknown voxels the optimistic plan's arm runs
+    through (``target_blockers``), or, without it, on those around the target."""
+    r = _again(partial, robot, replace(QUICK, check_unknown=True))
+    v = r.evaluation["look_again"]["views"][0]
+    assert v["reason"] == "grasps blocked" and v["blockers"] > 0 and v["targets"] == v["blockers"]
+    r = _again(partial, robot, replace(QUICK, check_unknown=True, target_blockers=False))
+    v2 = r.evaluation["look_again"]["views"][0]
+    assert "blockers" not in v2 and v2["targets"] > 0
