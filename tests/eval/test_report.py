@@ -301,10 +301,11 @@ def test_report_named_mode_and_yaw_curve(tmp_path):
     md = (out / "report.md").read_text()
     head = md.split("## At a glance")[1].split("\n## ")[0]
     worst = md.split("## Named mode: worst and best clouds")[1].split("\n## ")[0]
-    assert "Chosen among the 2 clouds of the first repetition whose labels were saved" in worst
-    assert "| worst | B_1 | B | A | 0.00 |" in worst and "| worst | A_1 | A | A | 90.00 |" in worst   # B_1: wrong kind
-    assert (out / "figures" / "examples" / next((out / "figures" / "examples").glob("*clean*")).name / "worst.png"
-            ).is_file()
+    assert "Of the 4 test clouds of the first repetition" in worst      # rep 0: A_1 90 %, B_1 wrong, A_2 70, B_2 75
+    assert "| worst | B_1 | B | A | 0.00 | yes |" in worst and "| worst | A_2 | A | A | 70.00 | not saved |" in worst
+    assert "| best | A_1 | A | A | 90.00 | yes |" in worst and "| best | B_2 | B | B | 75.00 | not saved |" in worst
+    ex_dir = out / "figures" / "examples" / next((out / "figures" / "examples").glob("*clean*")).name
+    assert (ex_dir / "worst.png").is_file() and (ex_dir / "best.png").is_file()
     assert "| Table III, psb2, BiSH-PA (fidelity) | 75.00 |" in head
     assert ("| Table III, psb2, BiSH-PA (named mode: clean, eq4, yaw search 0-18 deg (3 turns)) | 75.00 | 71.42 |"
             in head)

@@ -611,48 +611,51 @@ def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
 
 
 def worst_best(row: Row, n: int = 3) -> tuple[list[dict], list[dict], int]:
-    """``(worst, best, saved)``: of the clouds of the first repetition whose labels were saved (``examples/``),
-    the ``n`` with the lowest and the highest point accuracy (a cloud put in another category counts 0: it is
-    segmented with that category's labels), each ``{"name", "category", "predicted", "acc", "run_dir"}``;
-    ``saved``: how many clouds there were to choose from."""
+    """``(worst, best, clouds)``: of the test clouds of the first repetition, the ``n`` with the lowest and the
+    highest point accuracy (a cloud put in another category counts 0: it is segmented with that category's
+    labels), each ``{"name", "category", "predicted", "acc", "example"}`` (``example``: its saved labels,
+    ``examples/<name>.npz``, or ``None``); ``clouds``: how many there were."""
     from bishtorch.eval.summary import _read_fold
 
     pool = []
     for run in row.runs:
         run_dir = Path(run["run_dir"])
-        saved = {p.stem for p in (run_dir / "examples").glob("*.npz")}
         for path in sorted((run_dir / "folds").glob("r00_f*.json")):
             for c in _read_fold(path)["clouds"]:
-                if c["name"] in saved and c["num_points"]:
+                if c["num_points"]:
                     right = c["predicted"] == c["category"]
+                    npz = run_dir / "examples" / f"{c['name']}.npz"
                     pool.append({"name": c["name"], "category": c["category"], "predicted": c["predicted"],
                                  "acc": 100.0 * c["num_correct"] / c["num_points"] if right else 0.0,
-                                 "run_dir": run_dir})
+                                 "example": npz if npz.is_file() else None})
     pool.sort(key=lambda c: (c["acc"], c["name"]))
     return pool[:n], pool[::-1][:n] if len(pool) > n else [], len(pool)
 
 
 def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
-    """The worst and the best clouds of each named mode (rows beyond the paper): a table and their pictures
-    (PSB pictures: linked, not embedded)."""
+    """The worst and the best clouds of each named mode (rows beyond the paper): a table and, where their labels
+    were saved, their pictures (PSB pictures: linked, not embedded)."""
     named = [r for r in rows if r.variant.get("beyond") and r.carried is None and not r.scan and r.yaw_deg is None]
     picked = [(r, *worst_best(r, n)) for r in named]
     picked = [p for p in picked if p[3]]
     if not picked:
         return
     doc.h(2, "Named mode: worst and best clouds")
-    for r, worst, best, saved in picked:
+    for r, worst, best, clouds in picked:
         doc.h(3, r.label)
-        doc.p(f"Chosen among the {saved} clouds of the first repetition whose labels were saved "
-              f"(`protocol.examples_per_category`); point accuracy, 0 for a cloud put in another category.")
-        doc.table(["", "cloud", "category", "predicted", "Segm. (%)"],
-                  [[kind, c["name"], c["category"], c["predicted"], fmt_acc(c["acc"])]
-                   for kind, cs in (("worst", worst), ("best", best)) for c in cs])
+        doc.p(f"Of the {clouds} test clouds of the first repetition; point accuracy, 0 for a cloud put in another "
+              "category. Pictures for the clouds whose labels the run saved (`protocol.examples_per_category`).")
+        doc.table(["", "cloud", "category", "predicted", "Segm. (%)", "picture"],
+                  [[kind, c["name"], c["category"], c["predicted"], fmt_acc(c["acc"]),
+                    "yes" if c["example"] else "not saved"] for kind, cs in (("worst", worst), ("best", best))
+                   for c in cs])
         images = []
         for kind, cs in (("worst", worst), ("best", best)):
             exs = []
             for c in cs:
-                with np.load(c["run_dir"] / "examples" / f"{c['name']}.npz", allow_pickle=False) as z:
+                if c["example"] is None:
+                    continue
+                with np.load(c["example"], allow_pickle=False) as z:
                     ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "predicted")}
                 exs.append((c["name"], ex))
             if exs:
