@@ -301,11 +301,12 @@ def test_report_named_mode_and_yaw_curve(tmp_path):
     md = (out / "report.md").read_text()
     head = md.split("## At a glance")[1].split("\n## ")[0]
     worst = md.split("## Named mode: worst and best clouds")[1].split("\n## ")[0]
-    assert "Of the 4 test clouds of the first repetition" in worst      # rep 0: A_1 90 %, B_1 wrong, A_2 70, B_2 75
-    assert "| worst | B_1 | B | A | 0.00 | yes |" in worst and "| worst | A_2 | A | A | 70.00 | not saved |" in worst
-    assert "| best | A_1 | A | A | 90.00 | yes |" in worst and "| best | B_2 | B | B | 75.00 | not saved |" in worst
+    assert "First repetition: 4 test clouds, 1 of them put in another category" in worst   # B_1
+    # rep 0, categorized right: A_2 70 %, B_2 75 %, A_1 90 % -> one worst, one best
+    assert "| worst | A_2 | A | A | 70.00 | not saved |" in worst and "| best | A_1 | A | A | 90.00 | yes |" in worst
+    assert "B_1" not in worst and "B_2" not in worst
     ex_dir = out / "figures" / "examples" / next((out / "figures" / "examples").glob("*clean*")).name
-    assert (ex_dir / "worst.png").is_file() and (ex_dir / "best.png").is_file()
+    assert (ex_dir / "best.png").is_file() and not (ex_dir / "worst.png").exists()     # A_2's labels not saved
     assert "| Table III, psb2, BiSH-PA (fidelity) | 75.00 |" in head
     assert ("| Table III, psb2, BiSH-PA (named mode: clean, eq4, yaw search 0-18 deg (3 turns)) | 75.00 | 71.42 |"
             in head)

@@ -610,26 +610,32 @@ def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
                                                "each line's best)")])
 
 
-def worst_best(row: Row, n: int = 3) -> tuple[list[dict], list[dict], int]:
-    """``(worst, best, clouds)``: of the test clouds of the first repetition, the ``n`` with the lowest and the
-    highest point accuracy (a cloud put in another category counts 0: it is segmented with that category's
-    labels), each ``{"name", "category", "predicted", "acc", "example"}`` (``example``: its saved labels,
-    ``examples/<name>.npz``, or ``None``); ``clouds``: how many there were."""
+def worst_best(row: Row, n: int = 3) -> tuple[list[dict], list[dict], int, int]:
+    """``(worst, best, clouds, wrong)``: of the test clouds of the first repetition (of the row's run with the
+    lowest fold seed) put in their own category, the ``n`` with the lowest and the highest point accuracy, each
+    ``{"name", "category", "predicted", "acc", "example"}`` (``example``: its saved labels,
+    ``examples/<name>.npz``, or ``None``); ``clouds``: the clouds of that repetition; ``wrong``: how many of them
+    were put in another category (segmented with that category's labels: wrong in kind)."""
     from bishtorch.eval.summary import _read_fold
 
-    pool = []
-    for run in row.runs:
-        run_dir = Path(run["run_dir"])
-        for path in sorted((run_dir / "folds").glob("r00_f*.json")):
-            for c in _read_fold(path)["clouds"]:
-                if c["num_points"]:
-                    right = c["predicted"] == c["category"]
-                    npz = run_dir / "examples" / f"{c['name']}.npz"
-                    pool.append({"name": c["name"], "category": c["category"], "predicted": c["predicted"],
-                                 "acc": 100.0 * c["num_correct"] / c["num_points"] if right else 0.0,
-                                 "example": npz if npz.is_file() else None})
+    if not row.runs:
+        return [], [], 0, 0
+    run = min(row.runs, key=lambda r: (r.get("protocol") or {}).get("seeds", [0])[0])
+    run_dir = Path(run["run_dir"])
+    pool, clouds, wrong = [], 0, 0
+    for path in sorted((run_dir / "folds").glob("r00_f*.json")):
+        for c in _read_fold(path)["clouds"]:
+            clouds += 1
+            if c["predicted"] != c["category"]:
+                wrong += 1
+            elif c["num_points"]:
+                npz = run_dir / "examples" / f"{c['name']}.npz"
+                pool.append({"name": c["name"], "category": c["category"], "predicted": c["predicted"],
+                             "acc": 100.0 * c["num_correct"] / c["num_points"],
+                             "example": npz if npz.is_file() else None})
     pool.sort(key=lambda c: (c["acc"], c["name"]))
-    return pool[:n], pool[::-1][:n] if len(pool) > n else [], len(pool)
+    k = min(n, len(pool) // 2)
+    return pool[:k], pool[::-1][:k], clouds, wrong
 
 
 def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
@@ -637,14 +643,15 @@ def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
     were saved, their pictures (PSB pictures: linked, not embedded)."""
     named = [r for r in rows if r.variant.get("beyond") and r.carried is None and not r.scan and r.yaw_deg is None]
     picked = [(r, *worst_best(r, n)) for r in named]
-    picked = [p for p in picked if p[3]]
+    picked = [p for p in picked if p[1]]
     if not picked:
         return
     doc.h(2, "Named mode: worst and best clouds")
-    for r, worst, best, clouds in picked:
+    for r, worst, best, clouds, wrong in picked:
         doc.h(3, r.label)
-        doc.p(f"Of the {clouds} test clouds of the first repetition; point accuracy, 0 for a cloud put in another "
-              "category. Pictures for the clouds whose labels the run saved (`protocol.examples_per_category`).")
+        doc.p(f"First repetition: {clouds} test clouds, {wrong} of them put in another category (segmented with "
+              "that category's labels, wrong in kind); of the others, the lowest and the highest point accuracy. "
+              "Pictures for the clouds whose labels the run saved (`protocol.examples_per_category`).")
         doc.table(["", "cloud", "category", "predicted", "Segm. (%)", "picture"],
                   [[kind, c["name"], c["category"], c["predicted"], fmt_acc(c["acc"]),
                     "yes" if c["example"] else "not saved"] for kind, cs in (("worst", worst), ("best", best))
