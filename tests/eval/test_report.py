@@ -303,7 +303,7 @@ def test_report_named_mode_and_yaw_curve(tmp_path):
     worst = md.split("## Named mode: worst and best clouds")[1].split("\n## ")[0]
     assert "First repetition: 4 test clouds, 1 of them put in another category" in worst   # B_1
     # rep 0, categorized right: A_2 70 %, B_2 75 %, A_1 90 % -> one worst, one best
-    assert "| worst | A_2 | A | A | 70.00 | not saved |" in worst and "| best | A_1 | A | A | 90.00 | yes |" in worst
+    assert "| worst | A_2 | A | A | 70.00 | – |" in worst and "| best | A_1 | A | A | 90.00 | below |" in worst
     assert "B_1" not in worst and "B_2" not in worst
     ex_dir = out / "figures" / "examples" / next((out / "figures" / "examples").glob("*clean*")).name
     assert (ex_dir / "best.png").is_file() and not (ex_dir / "worst.png").exists()     # A_2's labels not saved

@@ -651,10 +651,12 @@ def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
         doc.h(3, r.label)
         doc.p(f"First repetition: {clouds} test clouds, {wrong} of them put in another category (segmented with "
               "that category's labels, wrong in kind); of the others, the lowest and the highest point accuracy. "
-              "Pictures for the clouds whose labels the run saved (`protocol.examples_per_category`).")
+              "Pictures where the run folder holds the cloud's labels (`examples/`, saved per "
+              "`protocol.examples_per_category`; PSB-derived, so not in the kept records: build the report from the "
+              "run's output folder to see them).")
         doc.table(["", "cloud", "category", "predicted", "Segm. (%)", "picture"],
                   [[kind, c["name"], c["category"], c["predicted"], fmt_acc(c["acc"]),
-                    "yes" if c["example"] else "not saved"] for kind, cs in (("worst", worst), ("best", best))
+                    "below" if c["example"] else "–"] for kind, cs in (("worst", worst), ("best", best))
                    for c in cs])
         images = []
         for kind, cs in (("worst", worst), ("best", best)):
