@@ -155,13 +155,16 @@ def blocking_unknown(grid: OccupancyGrid, model: CollisionModel, trajectory: Ten
     from bishtorch.plan.validate import densify
 
     q = densify(trajectory.to(dtype=model.robot.dtype, device=model.robot.device), step)
-    c = model.sphere_centers(q).reshape(-1, 3).to(grid.dtype)                      # [N*K, 3]
-    r = (model.radii + model.voxel_radius).to(grid.dtype).repeat(q.shape[0])        # [N*K]
+    c = model.sphere_centers(q).transpose(0, 1).reshape(-1, 3).to(grid.dtype)     # [K*N, 3], sphere by sphere
+    r = (model.radii + model.voxel_radius).to(grid.dtype).repeat_interleave(q.shape[0])   # [K*N]
     unk = grid.centers()[grid.states() == UNKNOWN]                                  # [U, 3]
     hit = torch.zeros(unk.shape[0], dtype=torch.bool, device=unk.device)
-    for i in range(0, c.shape[0], 512):                                            # [U, 512] distances per step
-        d = torch.cdist(unk, c[i:i + 512].to(unk.device))
-        hit |= (d <= r[i:i + 512].to(unk.device)).any(1)
+    for i in range(0, c.shape[0], 256):      # a chunk is a few spheres' sweeps: only the voxels in its box
+        ci, ri = c[i:i + 256].to(unk.device), r[i:i + 256].to(unk.device)
+        box = ((unk >= ci.amin(0) - ri.max()) & (unk <= ci.amax(0) + ri.max())).all(1)
+        idx = torch.nonzero(box & ~hit).flatten()
+        if idx.numel():
+            hit[idx] |= (torch.cdist(unk[idx], ci) <= ri).any(1)
     pts = unk[hit]
     if pts.shape[0] > max_targets:
         pts = pts[torch.linspace(0, pts.shape[0] - 1, max_targets, device=pts.device).round().long()]
