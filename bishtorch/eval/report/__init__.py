@@ -19,6 +19,7 @@ import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from bishtorch.eval.report.beyond import _fidelity_gap, _selection, _worst_best, _yaw_curves, read_fidelity_gap
 from bishtorch.eval.report.collect import (
     COMPLETENESS_TITLE,
     DEFAULT_OUT,
@@ -44,21 +45,16 @@ from bishtorch.eval.report.figures import fig_confusion, fig_examples, fig_per_c
 from bishtorch.eval.report.sections import (
     _all_rows,
     _completeness,
-    _fidelity_gap,
     _header,
     _headline,
     _is_main,
     _results_rows,
-    _selection,
     _settings,
     _table2,
     _table3,
     _training_curves,
     _trials,
-    _worst_best,
     _write_bytes,
-    _yaw_curves,
-    read_fidelity_gap,
 )
 from bishtorch.eval.summary import load_run
 from bishtorch.provenance import read_json, write_json
