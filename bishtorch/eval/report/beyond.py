@@ -127,7 +127,8 @@ def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
     doc.h(2, "Pose robustness: accuracy against yaw")
     doc.p("Every test cloud turned about the vertical axis by the yaw before it is rendered and cut (the bank "
           "unchanged: at 45 deg the views land on the bank's views again). Flat: every yaw within 2 points of the "
-          "best, in both numbers.")
+          "best, in both numbers. Time: the median per cloud each run measured, on the machine as it was loaded "
+          "then (the runs shared it), so it differs between yaws by more than the method does.")
     for label, g in groups.items():
         doc.h(3, label)
         doc.table(["yaw (deg)", "Cat. (%)", "Segm. (%)", "clouds", "time per cloud (s)", "status"],
