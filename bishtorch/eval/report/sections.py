@@ -362,9 +362,11 @@ def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> No
              f"{'; '.join(s.get('devices', [])) or 'device not recorded'}, shared with other jobs).")
           + ("" if not extra else
              " Beyond the paper, on the filter-on segmentation of the same maps and cumulative: "
-             + "; ".join(extra) + " (OMPL's RRT-Connect as the sampling fallback and a planning budget per task; "
-             "extra eye-in-hand views chosen by a next-best-view score on the occupancy grid when the part is not "
-             "found or only unknown space blocks its grasps; the best candidates refined by gradient steps through "
+             + "; ".join(extra) + " (OMPL's RRT-Connect as the sampling fallback, a planning budget per task and "
+             "the grasps planned in groups, one transit search to the pre-grasps of a group's grasps; extra "
+             "eye-in-hand views chosen by a next-best-view score on the occupancy grid when the part is not found, "
+             "or, when only unknown space blocks its grasps, on the unknown voxels the arm would run through; the "
+             "best candidates refined by gradient steps through "
              "the kinematics when none is reachable, as the last resort on the tasks look-again did not plan).")
           + ("" if "physics_successes" not in s else
              " In brackets, the physics check of every planned grasp in MuJoCo (the target object's mesh in "
