@@ -496,7 +496,8 @@ def summarize(out: str | Path, indices: list[int] | None = None, key: str | None
         motion-planning failures), "look_again": {variant: {level: {...}}}, "refine": {variant: {level: {...}}},
         "times": {phase: {mean_s, std_s, n}} (``filter`` runs), "times_all": (all runs), "times_by_variant":
         {variant: {phase: {mean_s, std_s, n, median_s, max_s}}}, "bank_source", "parts", "trial_seconds": wall
-        time of a whole trial (every level and variant) {mean_s, std_s, n, median_s, max_s}}``.
+        time of a whole trial (every level and variant) {mean_s, std_s, n, median_s, max_s}, "devices", "load_avg_max":
+        the highest 1-minute load average at a trial's start}``.
     """
     out = Path(out)
     files = sorted((out / "trials").glob("trial_*.json"))
@@ -589,4 +590,6 @@ def summarize(out: str | Path, indices: list[int] | None = None, key: str | None
             "parts": {r["spec"]["category"]: r["spec"]["part"] for r in recs},
             "trial_seconds": ext([float(r["seconds"]["total"]) for r in recs if "total" in r.get("seconds", {})]),
             "devices": sorted({str((r.get("meta") or {}).get("device_name", "unknown")) for r in recs}),
+            "load_avg_max": max((float(r["meta"]["load_avg"][0]) for r in recs
+                                 if (r.get("meta") or {}).get("load_avg")), default=None),
             "label_names": {c: list(CATEGORIES[c]) for c in CATEGORIES}}

@@ -78,6 +78,7 @@ def test_two_tiny_trials_and_resume(tmp_path):
                           "plan_budget_s": 5.0, "plan_budget_clock": "cpu", "plan_group": 8}
     assert s["trial_seconds"]["n"] == 2 and 0 < s["trial_seconds"]["median_s"] <= s["trial_seconds"]["max_s"]
     assert s["devices"] == [read_json(files[0])["meta"]["device_name"]]
+    assert s["load_avg_max"] == max(read_json(f)["meta"]["load_avg"][0] for f in files)
     # resume: nothing is rerun, the files are untouched, the summary is the same
     stamps = [f.stat().st_mtime_ns for f in files]
     s2 = run_trials(cfg)

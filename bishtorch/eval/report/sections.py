@@ -359,7 +359,9 @@ def _trials(doc: "Doc", s: dict, path: str | Path, paper: "Paper", figure) -> No
           + ("" if not (ts := s.get("trial_seconds", {})).get("n") else
              f" A whole trial (every level and variant) took {ts['median_s']:.0f} s median, "
              f"{ts['mean_s'] * ts['n'] / 60:.0f} min for all {ts['n']} (wall time; "
-             f"{'; '.join(s.get('devices', [])) or 'device not recorded'}, shared with other jobs).")
+             f"{'; '.join(s.get('devices', [])) or 'device not recorded'}"
+             + ("" if s.get("load_avg_max") is None else
+                f", load average at most {s['load_avg_max']:.1f} at a trial's start") + ").")
           + ("" if not extra else
              " Beyond the paper, on the filter-on segmentation of the same maps and cumulative: "
              + "; ".join(extra) + " (OMPL's RRT-Connect as the sampling fallback, a planning budget per task and "
