@@ -312,7 +312,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
                 break
             tried += 1
             t1 = time.perf_counter()
-            qa, failed = _approaches(model, robot, q0, pre.q[g][pre.converged[g]], poses[g], cfg)
+            qa, failed = _approaches(model, q0, pre.q[g][pre.converged[g]], poses[g], cfg)
             secs[f"approach_{g}"] = time.perf_counter() - t1
             worst = max(worst, failed)
             if qa is not None:
@@ -342,7 +342,7 @@ def plan_grasp(model: CollisionModel, q_start: Tensor, grasps: Tensor, cfg: Plan
     return PlanResult(BUDGET_EXHAUSTED if exhausted else rank[worst], seconds=secs, num_tried=tried)
 
 
-def _approaches(model: CollisionModel, robot, q0: Tensor, sols: Tensor, poses: Tensor, cfg: PlanCfg
+def _approaches(model: CollisionModel, q0: Tensor, sols: Tensor, poses: Tensor, cfg: PlanCfg
                 ) -> tuple[Tensor | None, int]:
     """The valid approaches of one grasp: ``([n, K, 6] or None, failure rank)`` from its converged pre-grasp IK
     solutions ``sols [S, 6]`` and its approach poses ``poses [K, 4, 4]`` (pre-grasp first); the rank is 1 when every
@@ -358,7 +358,7 @@ def _approaches(model: CollisionModel, robot, q0: Tensor, sols: Tensor, poses: T
     n = sols.shape[0]
     targets = poses[1:].repeat(n, 1, 1)  # [n*(K-1), 4, 4]
     seeds = sols.repeat_interleave(K - 1, 0)[:, None]  # [n*(K-1), 1, 6]
-    app = solve_ik(robot, targets, cfg.ik, seeds=seeds)
+    app = solve_ik(model.robot, targets, cfg.ik, seeds=seeds)
     qa = torch.cat([sols[:, None], app.q[:, 0].reshape(n, K - 1, 6)], 1)  # [n, K, 6]
     conv = app.converged[:, 0].reshape(n, K - 1).all(1)
     cont = (qa[:, 1:] - qa[:, :-1]).abs().amax((1, 2)) <= cfg.max_joint_jump

@@ -27,11 +27,12 @@ import torch
 from torch import Tensor
 
 from bishtorch.perception.next_view import NextViewCfg, unknown_targets, view_candidates, view_scores
-from bishtorch.perception.occupancy import OccupancyGrid
+from bishtorch.perception.occupancy import UNKNOWN, OccupancyGrid
 from bishtorch.plan.budget import Deadline
 from bishtorch.plan.collision import CollisionModel
 from bishtorch.plan.ik import IKCfg, solve_ik
 from bishtorch.plan.trajopt import plan_joint_path
+from bishtorch.plan.validate import densify
 from bishtorch.robot.kinematics import Robot
 from bishtorch.sensor.camera import CameraCfg
 from bishtorch.sensor.frames import Frame, Scan, SceneError, SurfelMap
@@ -151,9 +152,6 @@ def blocking_unknown(grid: OccupancyGrid, model: CollisionModel, trajectory: Ten
     """``[B, 3]`` centres of the UNKNOWN voxels that the robot's collision spheres overlap along ``trajectory
     [N, 6]`` (densified to ``step`` rad): the unknown space that blocks a plan found with unknown space free; at
     most ``max_targets`` (an even stride); the grid's dtype / device."""
-    from bishtorch.perception.occupancy import UNKNOWN
-    from bishtorch.plan.validate import densify
-
     q = densify(trajectory.to(dtype=model.robot.dtype, device=model.robot.device), step)
     c = model.sphere_centers(q).transpose(0, 1).reshape(-1, 3).to(grid.dtype)     # [K*N, 3], sphere by sphere
     r = (model.radii + model.voxel_radius).to(grid.dtype).repeat_interleave(q.shape[0])   # [K*N]

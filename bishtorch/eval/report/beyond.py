@@ -3,9 +3,7 @@ yaw and the named mode's worst and best clouds."""
 
 from pathlib import Path
 
-import numpy as np
-
-from bishtorch.eval.report.collect import _NA, _VARIANT, Row, _rel, fmt_acc, fmt_diff, fmt_time
+from bishtorch.eval.report.collect import Row, _rel, fmt_acc, fmt_diff, fmt_time, group_label, load_example
 from bishtorch.eval.report.document import Doc
 from bishtorch.eval.report.figures import fig_examples, fig_yaw
 from bishtorch.eval.summary import RunFormatError
@@ -110,9 +108,7 @@ def yaw_groups(rows: list[Row]) -> dict[str, list[Row]]:
     groups: dict[str, list[Row]] = {}
     for r in rows:
         if r.yaw_deg is not None:
-            label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
-                                *(str(r.variant[k]) for k in _VARIANT if r.variant.get(k))])
-            groups.setdefault(label, []).append(r)
+            groups.setdefault(group_label(r), []).append(r)
     for g in groups.values():
         g.sort(key=lambda r: r.yaw_deg)
     return groups
@@ -143,9 +139,8 @@ def _yaw_curves(doc: Doc, rows: list[Row], figure) -> None:
             flat = all(v <= 2.0 for v in spread.values())
             doc.p(f"Spread over the yaws run ({yaws} deg): Cat. {spread['cat_acc']:.2f}, Segm. "
                   f"{spread['seg_acc']:.2f} points: {'flat' if flat else 'not flat'} within 2 points.")
-    slug = "figures/yaw_curves.png"
-    doc.images([figure(slug, fig_yaw(groups), "Accuracy against the yaw of the test clouds (band: 2 points below "
-                                               "each line's best)")])
+    doc.images([figure("figures/yaw_curves.png", fig_yaw(groups),
+                       "Accuracy against the yaw of the test clouds (band: 2 points below each line's best)")])
 
 
 def worst_best(row: Row, n: int = 3) -> tuple[list[dict], list[dict], int, int]:
@@ -198,13 +193,8 @@ def _worst_best(doc: Doc, rows: list[Row], figure, n: int = 3) -> None:
                    for c in cs])
         images = []
         for kind, cs in (("worst", worst), ("best", best)):
-            exs = []
-            for c in cs:
-                if c["example"] is None:
-                    continue
-                with np.load(c["example"], allow_pickle=False) as z:
-                    ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "predicted")}
-                exs.append((c["name"], ex))
+            exs = [(c["name"], ex) for c in cs if c["example"] is not None
+                   if (ex := load_example(c["example"])) is not None]
             if exs:
                 images.append(figure(f"figures/examples/{r.slug}/{kind}.png", fig_examples(exs),
                                      f"{r.label}: the {kind} {len(exs)}, ground truth | ours", embed=False))

@@ -373,17 +373,35 @@ def _num_views(row: Row):
 
 
 
+def group_label(r: Row) -> str:
+    """A row's label without its scan level, filter or yaw (the line of a plot that sweeps them)."""
+    return " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
+                       *(str(r.variant[k]) for k in _VARIANT if r.variant.get(k))])
+
+
+
 def _completeness_groups(rows: list[Row]) -> dict[str, list[Row]]:
     """Completeness rows grouped by everything but the scan level and filter (one plot / table each)."""
     groups: dict[str, list[Row]] = {}
     for r in rows:
         if r.scan and r.yaw_deg is None:
-            label = " · ".join([r.method, *([r.params_label] if r.params_label != _NA else []), r.dataset["name"],
-                                *(str(r.variant[k]) for k in _VARIANT if r.variant[k])])
-            groups.setdefault(label, []).append(r)
+            groups.setdefault(group_label(r), []).append(r)
     for g in groups.values():
         g.sort(key=lambda r: (bool(r.scan.get("view_filter")), r.scan.get("test_fraction") or 0.0))
     return groups
+
+
+
+def load_example(path: Path) -> dict | None:
+    """A saved example (``examples/<name>.npz``: points, gt, pred, label_names, category, predicted), ``None`` when
+    it lacks the points or labels."""
+    with np.load(path, allow_pickle=False) as z:
+        ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "category", "predicted") if k in z}
+    if not {"points", "gt", "pred"} <= set(ex):
+        return None
+    ex.setdefault("label_names", np.array([], str))
+    ex["predicted"] = str(ex.get("predicted", "?"))
+    return ex
 
 
 
@@ -391,13 +409,10 @@ def _load_examples(row: Row, per_category: int) -> dict[str, list[tuple[str, dic
     out: dict[str, list[tuple[str, dict]]] = {}
     for run in row.runs:
         for path in sorted((Path(run["run_dir"]) / "examples").glob("*.npz")):
-            with np.load(path, allow_pickle=False) as z:
-                ex = {k: z[k] for k in ("points", "gt", "pred", "label_names", "category", "predicted") if k in z}
-            if not {"points", "gt", "pred"} <= set(ex):
+            ex = load_example(path)
+            if ex is None:
                 continue
-            ex.setdefault("label_names", np.array([], str))
             cat = str(ex.get("category", "?"))
-            ex["predicted"] = str(ex.get("predicted", "?"))
             if len(out.setdefault(cat, [])) < per_category:
                 out[cat].append((path.stem, ex))
     return out
