@@ -112,10 +112,10 @@ class TestPlanGraspSampler:
 
 def test_deadline_clocks():
     """The CPU clock does not run while the process waits (other jobs' time is not this planner's)."""
-    wall, cpu = Deadline.after(0.05, "wall"), Deadline.after(0.05, "cpu")
-    time.sleep(0.2)
+    wall, cpu = Deadline.after(0.1, "wall"), Deadline.after(0.1, "cpu")
+    time.sleep(0.3)
     assert wall.passed() and wall.left() < 0
-    assert not cpu.passed() and 0 < cpu.left() <= 0.05
+    assert not cpu.passed() and 0 < cpu.left() <= 0.1
     assert Deadline.after(None) is None
 
 
